@@ -6,7 +6,9 @@ round-robin (local) move of robot i is the joint move with ``none`` for everybod
 paper's Definition 2 (sequential realization) holds by construction.
 
 Geometry. The hose is the polyline V_0 = source, V_1 … V_N = robots; segment k joins V_{k-1} and
-V_k. All coordinates are integers, so every geometric test below is exact integer arithmetic.
+V_k. Kernel functions take the (N + 1, 2) int64 *vertex array* ``verts`` (row 0 the source, row k
+robot k); robot positions are ``verts[1:]``. All coordinates are integers, so every geometric test
+below is exact integer arithmetic.
 
 The classes, each evaluated on its own after the move (all violated classes are reported):
 
@@ -48,22 +50,28 @@ OBSTACLE_BITS = COLLISION_BIT | HOSE_CROSSING_BIT
 
 
 class Layout(NamedTuple):
-    """Everything the kernel needs to know about a task, as numba-friendly values."""
+    """Everything the rules need to know about a task, as numba-friendly scalars.
+
+    Scalars only, on purpose: numba passes a NamedTuple by value and reference-counts every array
+    inside it at each call, which costs more than the rules themselves. The offset disc used by
+    the state codes is passed separately (``disc``, ``disc_index``).
+    """
 
     n_robots: int
     half_width: int  # cells −half_width … half_width in x
     half_height: int  # cells −half_height … half_height in y
-    source: np.ndarray  # (2,) int64, V_0
-    goal: np.ndarray  # (2,) int64, the tip's goal cell
+    source_x: int  # V_0
+    source_y: int
+    goal_x: int  # the tip's goal cell
+    goal_y: int
     max_d2: int  # largest integer squared segment length allowed (⌊L²⌋)
     check_crossing: bool
     slip: float  # probability that an acting robot's action is replaced by a uniform one
     goal_reward: float
     violation_reward: float
     penalty_per_class: bool  # violation reward counted once per violated class
-    disc: np.ndarray  # (D, 2) int64: the integer offsets o with |o|² ≤ max_d2
-    disc_index: np.ndarray  # (2R+1, 2R+1) int64: index of offset (dx+R, dy+R) in disc, else −1
-    disc_radius: int  # R = ⌊√max_d2⌋
+    disc_radius: int  # R = ⌊√max_d2⌋: offsets have |dx|, |dy| ≤ R
+    n_offsets: int  # D, the number of integer offsets o with |o|² ≤ max_d2
 
 
 def build_disc(max_d2: int) -> tuple[np.ndarray, np.ndarray, int]:
@@ -102,9 +110,16 @@ def _within_box(px, py, ax, ay, bx, by):
     return min(ax, bx) <= px <= max(ax, bx) and min(ay, by) <= py <= max(ay, by)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def segments_touch(ax, ay, bx, by, cx, cy, dx, dy) -> bool:
     """Whether the closed segments a–b and c–d share at least one point (degenerate ones too)."""
+    if (
+        max(ax, bx) < min(cx, dx)
+        or max(cx, dx) < min(ax, bx)
+        or max(ay, by) < min(cy, dy)
+        or max(cy, dy) < min(ay, by)
+    ):
+        return False  # disjoint bounding boxes: the cheap, common case
     o1 = _orientation(ax, ay, bx, by, cx, cy)
     o2 = _orientation(ax, ay, bx, by, dx, dy)
     o3 = _orientation(cx, cy, dx, dy, ax, ay)
@@ -128,97 +143,98 @@ def _folds_back(ax, ay, bx, by, cx, cy) -> bool:
 
 
 @njit(cache=True, inline="always")
-def vertex_x(pos, source, v):
-    """x of polyline vertex v (0 = source, k = robot k − 1 in 0-based rows of ``pos``)."""
-    return source[0] if v == 0 else pos[v - 1, 0]
-
-
-@njit(cache=True, inline="always")
-def vertex_y(pos, source, v):
-    """y of polyline vertex v."""
-    return source[1] if v == 0 else pos[v - 1, 1]
-
-
-@njit(cache=True)
-def polyline_is_simple(pos, source) -> bool:
+def polyline_is_simple(verts) -> bool:
     """SPEC §1 class 4, first half: no two non-adjacent segments touch, no adjacent pair folds back."""
-    n = pos.shape[0]
+    n = verts.shape[0] - 1
     for k in range(1, n + 1):
-        ax, ay = vertex_x(pos, source, k - 1), vertex_y(pos, source, k - 1)
-        bx, by = vertex_x(pos, source, k), vertex_y(pos, source, k)
-        if k < n and _folds_back(
-            ax, ay, bx, by, vertex_x(pos, source, k + 1), vertex_y(pos, source, k + 1)
-        ):
+        ax, ay, bx, by = verts[k - 1, 0], verts[k - 1, 1], verts[k, 0], verts[k, 1]
+        if k < n and _folds_back(ax, ay, bx, by, verts[k + 1, 0], verts[k + 1, 1]):
             return False
         for j in range(k + 2, n + 1):
-            cx, cy = vertex_x(pos, source, j - 1), vertex_y(pos, source, j - 1)
-            dx, dy = vertex_x(pos, source, j), vertex_y(pos, source, j)
-            if segments_touch(ax, ay, bx, by, cx, cy, dx, dy):
+            if segments_touch(
+                ax, ay, bx, by, verts[j - 1, 0], verts[j - 1, 1], verts[j, 0], verts[j, 1]
+            ):
                 return False
     return True
 
 
-@njit(cache=True)
-def path_meets_old_hose(old, new, robot, source) -> bool:
-    """SPEC §1 class 4, second half: robot's path old→new touches an old segment not its own."""
-    n = old.shape[0]
-    px, py = old[robot, 0], old[robot, 1]
-    qx, qy = new[robot, 0], new[robot, 1]
-    own = robot + 1  # the robot is vertex `own`, attached to segments own and own + 1
+@njit(cache=True, inline="always")
+def path_meets_old_hose(old, new, v) -> bool:
+    """SPEC §1 class 4, second half: vertex v's path old→new touches an old segment not its own.
+
+    Vertex v (robot v, 1-based) is attached to segments v and v + 1.
+    """
+    n = old.shape[0] - 1
+    px, py, qx, qy = old[v, 0], old[v, 1], new[v, 0], new[v, 1]
     for k in range(1, n + 1):
-        if k == own or k == own + 1:
-            continue
-        if segments_touch(
-            px,
-            py,
-            qx,
-            qy,
-            vertex_x(old, source, k - 1),
-            vertex_y(old, source, k - 1),
-            vertex_x(old, source, k),
-            vertex_y(old, source, k),
+        if (
+            k != v
+            and k != v + 1
+            and segments_touch(px, py, qx, qy, old[k - 1, 0], old[k - 1, 1], old[k, 0], old[k, 1])
         ):
             return True
     return False
 
 
 # --------------------------------------------------------------------------- the rule set
+#
+# Kernel functions work on hose *vertex* arrays ``verts`` of shape (N + 1, 2) int64: row 0 is the
+# source, row k is robot k (1-based). The robots' positions are the view ``verts[1:]``.
+
+
+@njit(cache=True)
+def hose_vertices(positions, lay):
+    """The (N + 1, 2) vertex array of robot positions (N, 2): the source prepended."""
+    verts = np.empty((positions.shape[0] + 1, 2), dtype=np.int64)
+    verts[0, 0], verts[0, 1] = lay.source_x, lay.source_y
+    for r in range(positions.shape[0]):
+        verts[r + 1, 0] = positions[r, 0]
+        verts[r + 1, 1] = positions[r, 1]
+    return verts
+
+
+@njit(cache=True, inline="always")
+def copy_vertices(src, dst):
+    """dst[:] = src for small vertex arrays (explicit loop: numba's slice assignment is slow)."""
+    for v in range(src.shape[0]):
+        dst[v, 0] = src[v, 0]
+        dst[v, 1] = src[v, 1]
 
 
 @njit(cache=True)
 def violated_classes(old, new, lay) -> int:
     """Bitmask of every class violated by the move old → new (SPEC §1 classes 1–4)."""
-    n = new.shape[0]
+    n = new.shape[0] - 1
     bits = 0
-    for r in range(n):
-        if abs(new[r, 0]) > lay.half_width or abs(new[r, 1]) > lay.half_height:
+    for v in range(1, n + 1):
+        if abs(new[v, 0]) > lay.half_width or abs(new[v, 1]) > lay.half_height:
             bits |= OUT_OF_BOUNDS_BIT
             break
-    for r in range(n):
-        for q in range(r + 1, n):
-            same_cell = new[r, 0] == new[q, 0] and new[r, 1] == new[q, 1]
+    for v in range(1, n + 1):
+        for w in range(v + 1, n + 1):
+            same_cell = new[v, 0] == new[w, 0] and new[v, 1] == new[w, 1]
             swapped = (
-                new[r, 0] == old[q, 0]
-                and new[r, 1] == old[q, 1]
-                and new[q, 0] == old[r, 0]
-                and new[q, 1] == old[r, 1]
-                and (new[r, 0] != old[r, 0] or new[r, 1] != old[r, 1])
+                new[v, 0] == old[w, 0]
+                and new[v, 1] == old[w, 1]
+                and new[w, 0] == old[v, 0]
+                and new[w, 1] == old[v, 1]
+                and (new[v, 0] != old[v, 0] or new[v, 1] != old[v, 1])
             )
             if same_cell or swapped:
                 bits |= COLLISION_BIT
     for k in range(1, n + 1):
-        ddx = vertex_x(new, lay.source, k) - vertex_x(new, lay.source, k - 1)
-        ddy = vertex_y(new, lay.source, k) - vertex_y(new, lay.source, k - 1)
+        ddx = new[k, 0] - new[k - 1, 0]
+        ddy = new[k, 1] - new[k - 1, 1]
         if ddx * ddx + ddy * ddy > lay.max_d2:
             bits |= OVERSTRETCH_BIT
             break
     if lay.check_crossing:
-        crossing = not polyline_is_simple(new, lay.source)
-        r = 0
-        while not crossing and r < n:
-            moved = new[r, 0] != old[r, 0] or new[r, 1] != old[r, 1]
-            crossing = moved and path_meets_old_hose(old, new, r, lay.source)
-            r += 1
+        crossing = not polyline_is_simple(new)
+        v = 1
+        while not crossing and v <= n:
+            moved = new[v, 0] != old[v, 0] or new[v, 1] != old[v, 1]
+            crossing = moved and path_meets_old_hose(old, new, v)
+            v += 1
         if crossing:
             bits |= HOSE_CROSSING_BIT
     return bits
@@ -231,7 +247,7 @@ def outcome_of(bits, new, lay) -> int:
         if bits >> c & 1:
             return FIRST_VIOLATION_OUTCOME + c
     tip = new.shape[0] - 1
-    if new[tip, 0] == lay.goal[0] and new[tip, 1] == lay.goal[1]:
+    if new[tip, 0] == lay.goal_x and new[tip, 1] == lay.goal_y:
         return GOAL
     return OK
 
@@ -253,43 +269,36 @@ def reward_of(outcome, bits, lay) -> float:
 
 
 @njit(cache=True)
-def joint_move_into(pos, actions, lay, out):
-    """Apply the joint action vector to ``pos``, writing the new positions into ``out``.
+def joint_move_into(verts, actions, lay, out):
+    """Apply the joint action vector (one action per robot) to ``verts``, writing into ``out``.
 
-    Returns (outcome, violation bits). ``pos`` is not modified.
+    Returns (outcome, violation bits). ``verts`` is not modified.
     """
-    for r in range(pos.shape[0]):
-        out[r, 0] = pos[r, 0] + ACTION_DELTAS[actions[r], 0]
-        out[r, 1] = pos[r, 1] + ACTION_DELTAS[actions[r], 1]
-    bits = violated_classes(pos, out, lay)
+    out[0, 0], out[0, 1] = verts[0, 0], verts[0, 1]
+    for v in range(1, verts.shape[0]):
+        out[v, 0] = verts[v, 0] + ACTION_DELTAS[actions[v - 1], 0]
+        out[v, 1] = verts[v, 1] + ACTION_DELTAS[actions[v - 1], 1]
+    bits = violated_classes(verts, out, lay)
     return outcome_of(bits, out, lay), bits
 
 
 @njit(cache=True)
-def local_move_into(pos, robot, action, lay, out):
-    """Round-robin move: robot ``robot`` does ``action``, everybody else ``none``."""
-    out[:, :] = pos
-    out[robot, 0] += ACTION_DELTAS[action, 0]
-    out[robot, 1] += ACTION_DELTAS[action, 1]
-    bits = violated_classes(pos, out, lay)
+def local_move_into(verts, robot, action, lay, out):
+    """Round-robin move: 0-based ``robot`` does ``action``, everybody else ``none``."""
+    copy_vertices(verts, out)
+    out[robot + 1, 0] += ACTION_DELTAS[action, 0]
+    out[robot + 1, 1] += ACTION_DELTAS[action, 1]
+    bits = violated_classes(verts, out, lay)
     return outcome_of(bits, out, lay), bits
 
 
 @njit(cache=True)
-def joint_move(pos, actions, lay):
-    """Allocating form of :func:`joint_move_into`: returns (new positions, outcome, bits)."""
-    out = np.empty_like(pos)
-    outcome, bits = joint_move_into(pos, actions, lay, out)
-    return out, outcome, bits
-
-
-@njit(cache=True)
-def obstacle_flags(pos, robot, lay, scratch) -> int:
-    """Four flag bits (up, right, down, left): bit d set when robot's single move d would cause
-    ``collision`` or ``hose_crossing`` (SPEC §1 state variables). ``scratch`` is an (N, 2) buffer."""
+def obstacle_flags(verts, robot, lay, scratch) -> int:
+    """Four flag bits (up, right, down, left): bit d set when 0-based robot's single move d
+    would cause ``collision`` or ``hose_crossing`` (SPEC §1). ``scratch``: an (N + 1, 2) buffer."""
     flags = 0
     for d in range(4):
-        _, bits = local_move_into(pos, robot, d, lay, scratch)
+        _, bits = local_move_into(verts, robot, d, lay, scratch)
         if bits & OBSTACLE_BITS:
             flags |= 1 << d
     return flags
@@ -306,53 +315,38 @@ def slip_action(action, lay, rng) -> int:
 # --------------------------------------------------------------------------- state codes
 
 
-@njit(cache=True)
-def offset_index(dx, dy, lay) -> int:
+@njit(cache=True, inline="always")
+def offset_index(dx, dy, lay, disc_index) -> int:
     """Index of offset (dx, dy) in the disc, or −1 when it lies outside."""
     r = lay.disc_radius
     if abs(dx) > r or abs(dy) > r:
         return -1
-    return lay.disc_index[dx + r, dy + r]
+    return disc_index[dx + r, dy + r]
 
 
 @njit(cache=True)
-def encode_state(pos, lay) -> int:
+def encode_state(verts, lay, disc_index) -> int:
     """State code Σ_k idx_k · D^(k−1) of the offsets V_k − V_{k−1} (robot 1 least significant).
 
     Returns −1 when an offset lies outside the disc (an overstretched, hence terminal, state).
     """
-    n = pos.shape[0]
-    d = lay.disc.shape[0]
     code = 0
-    for k in range(n, 0, -1):
+    for k in range(verts.shape[0] - 1, 0, -1):
         idx = offset_index(
-            vertex_x(pos, lay.source, k) - vertex_x(pos, lay.source, k - 1),
-            vertex_y(pos, lay.source, k) - vertex_y(pos, lay.source, k - 1),
-            lay,
+            verts[k, 0] - verts[k - 1, 0], verts[k, 1] - verts[k - 1, 1], lay, disc_index
         )
         if idx < 0:
             return -1
-        code = code * d + idx
+        code = code * lay.n_offsets + idx
     return code
 
 
 @njit(cache=True)
-def decode_state_into(code, lay, out):
-    """Inverse of :func:`encode_state`: positions of the robots for a state code."""
-    d = lay.disc.shape[0]
-    x, y = lay.source[0], lay.source[1]
-    for k in range(out.shape[0]):
-        idx = code % d
-        code //= d
-        x += lay.disc[idx, 0]
-        y += lay.disc[idx, 1]
-        out[k, 0] = x
-        out[k, 1] = y
-
-
-@njit(cache=True)
-def decode_state(code, lay):
-    """Allocating form of :func:`decode_state_into`."""
-    out = np.empty((lay.n_robots, 2), dtype=np.int64)
-    decode_state_into(code, lay, out)
-    return out
+def decode_state_into(code, lay, disc, out):
+    """Inverse of :func:`encode_state`: the vertex array (N + 1, 2) of a state code."""
+    out[0, 0], out[0, 1] = lay.source_x, lay.source_y
+    for k in range(1, out.shape[0]):
+        idx = code % lay.n_offsets
+        code //= lay.n_offsets
+        out[k, 0] = out[k - 1, 0] + disc[idx, 0]
+        out[k, 1] = out[k - 1, 1] + disc[idx, 1]

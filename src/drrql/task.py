@@ -98,6 +98,8 @@ class HoseTask:
     """Give ``violation_reward`` once per violated class (the authors' code) instead of once."""
 
     _layout: rules.Layout = field(init=False, repr=False, compare=False)
+    _disc: np.ndarray = field(init=False, repr=False, compare=False)
+    _disc_index: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -171,7 +173,7 @@ class HoseTask:
             )
 
     def _check_start(self) -> None:
-        start = self.start_positions
+        start = self.start_vertices
         bits = rules.violated_classes(start, start, self._layout)
         if bits:
             raise ConfigError(
@@ -184,27 +186,33 @@ class HoseTask:
     def _build_layout(self) -> rules.Layout:
         max_d2 = int(Fraction(self.max_segment) ** 2)  # ⌊L²⌋, exactly
         disc, disc_index, radius = rules.build_disc(max_d2)
+        disc.setflags(write=False)
+        disc_index.setflags(write=False)
         if float(disc.shape[0]) ** self.n_robots >= 2.0**62:
             raise ConfigError(
                 "start",
                 f"{self.n_robots} robots with max_segment {self.max_segment} give "
                 f"{disc.shape[0]}^{self.n_robots} offset tuples, too many for 64-bit state codes",
             )
+        set_ = object.__setattr__
+        set_(self, "_disc", disc)
+        set_(self, "_disc_index", disc_index)
         return rules.Layout(
             n_robots=self.n_robots,
             half_width=self.half_width,
             half_height=self.half_height,
-            source=np.array(self.source, dtype=np.int64),
-            goal=np.array(self.goal, dtype=np.int64),
+            source_x=self.source[0],
+            source_y=self.source[1],
+            goal_x=self.goal[0],
+            goal_y=self.goal[1],
             max_d2=max_d2,
             check_crossing=self.check_crossing,
             slip=self.slip,
             goal_reward=self.goal_reward,
             violation_reward=self.violation_reward,
             penalty_per_class=self.penalty_per_class,
-            disc=disc,
-            disc_index=disc_index,
             disc_radius=radius,
+            n_offsets=int(disc.shape[0]),
         )
 
     # ------------------------------------------------------------------ properties
@@ -225,9 +233,28 @@ class HoseTask:
         return np.array(self.start, dtype=np.int64).reshape(-1, 2)
 
     @property
+    def start_vertices(self) -> np.ndarray:
+        """The start as the kernel's (N + 1, 2) hose vertex array (row 0 = the source)."""
+        return rules.hose_vertices(self.start_positions, self._layout)
+
+    def vertices(self, positions: Any) -> np.ndarray:
+        """Validated robot positions (N, 2) as the kernel's (N + 1, 2) vertex array."""
+        return rules.hose_vertices(self.check_positions(positions), self._layout)
+
+    @property
+    def disc(self) -> np.ndarray:
+        """(D, 2) int64: the offsets a segment may take, in state-code digit order (read-only)."""
+        return self._disc
+
+    @property
+    def disc_index(self) -> np.ndarray:
+        """(2R+1, 2R+1) int64: digit of offset (dx + R, dy + R), −1 outside the disc (read-only)."""
+        return self._disc_index
+
+    @property
     def n_offsets(self) -> int:
         """D, the number of integer offsets a segment may take (49 for L = 4)."""
-        return int(self._layout.disc.shape[0])
+        return self._layout.n_offsets
 
     @property
     def n_states(self) -> int:
@@ -279,11 +306,12 @@ class HoseTask:
 
     def move(self, positions: Any, actions: Sequence[int]) -> MoveResult:
         """Apply one joint move (deterministically: slip is the environments' and learners' job)."""
-        pos = self.check_positions(positions)
+        verts = self.vertices(positions)
         acts = self.check_actions(actions)
-        new, outcome, bits = rules.joint_move(pos, acts, self._layout)
+        new = np.empty_like(verts)
+        outcome, bits = rules.joint_move_into(verts, acts, self._layout, new)
         return MoveResult(
-            positions=new,
+            positions=new[1:].copy(),
             reward=float(rules.reward_of(outcome, bits, self._layout)),
             outcome=OUTCOME_NAMES[outcome],
             violations=violation_names(int(bits)),
@@ -299,14 +327,14 @@ class HoseTask:
 
     def obstacle_flags(self, positions: Any, robot: int) -> tuple[bool, bool, bool, bool]:
         """(up, right, down, left): whether that single move of ``robot`` would collide or cross."""
-        pos = self.check_positions(positions)
+        verts = self.vertices(positions)
         robot = self._check_robot(robot)
-        bits = rules.obstacle_flags(pos, robot, self._layout, np.empty_like(pos))
+        bits = rules.obstacle_flags(verts, robot, self._layout, np.empty_like(verts))
         return tuple(bool(bits >> d & 1) for d in range(len(MOVES)))  # type: ignore[return-value]
 
     def encode(self, positions: Any) -> int:
         """State code of the offset tuple of ``positions`` (see :func:`drrql.rules.encode_state`)."""
-        code = int(rules.encode_state(self.check_positions(positions), self._layout))
+        code = int(rules.encode_state(self.vertices(positions), self._layout, self._disc_index))
         if code < 0:
             raise ValueError("positions: a segment is longer than max_segment; no state code")
         return code
@@ -317,7 +345,9 @@ class HoseTask:
             raise ValueError(f"code: {code!r} is not an integer")
         if not 0 <= code < self.n_states:
             raise ValueError(f"code: {code} is not allowed; must lie in 0 … {self.n_states - 1}")
-        return rules.decode_state(np.int64(code), self._layout)
+        verts = np.empty((self.n_robots + 1, 2), dtype=np.int64)
+        rules.decode_state_into(np.int64(code), self._layout, self._disc, verts)
+        return verts[1:].copy()
 
     def _check_robot(self, robot: Any) -> int:
         if isinstance(robot, bool) or not isinstance(robot, numbers.Integral):
