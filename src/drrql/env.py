@@ -249,7 +249,7 @@ class _HoseShell:
         return {
             "outcome": OUTCOME_NAMES[outcome],
             "violations": violation_names(bits),
-            "state": int(rules.encode_state(self._verts, self._lay)),
+            "state": int(rules.encode_state(self._verts, self._lay, self._task.disc_index)),
         }
 
     def _slip(self, action: int) -> int:
@@ -288,7 +288,8 @@ class HoseAECEnv(_HoseShell, AECEnv):
         self._cumulative_rewards = dict.fromkeys(self.agents, 0.0)
         self.terminations = dict.fromkeys(self.agents, False)
         self.truncations = dict.fromkeys(self.agents, False)
-        self.infos = {agent: self._info(OK, 0) for agent in self.agents}
+        info = self._info(OK, 0)
+        self.infos = {agent: dict(info) for agent in self.agents}
         self._selector.reinit(self.agents)
         self.agent_selection = self._selector.reset()
         self._skip_agent_selection = None
@@ -321,11 +322,10 @@ class HoseAECEnv(_HoseShell, AECEnv):
         self.rewards = dict.fromkeys(self.agents, reward)
         self.terminations = dict.fromkeys(self.agents, terminated)
         self.truncations = dict.fromkeys(self.agents, truncated)
+        info = self._info(outcome, bits)
+        info["mover"] = agent
         for other in self.agents:
-            info = self._info(outcome, bits)
-            info["mover"] = agent
-            info["executed_action"] = executed if other == agent else NONE
-            self.infos[other] = info
+            self.infos[other] = {**info, "executed_action": executed if other == agent else NONE}
         self.agent_selection = self._selector.next()
         self._accumulate_rewards()
 
@@ -345,8 +345,8 @@ class HoseParallelEnv(_HoseShell, ParallelEnv):
         """Put the robots on the start cells; ``seed`` reseeds the slip noise."""
         self._reset_common(seed)
         observations = {agent: self._observe(k) for k, agent in enumerate(self.agents)}
-        infos = {agent: self._info(OK, 0) for agent in self.agents}
-        return observations, infos
+        info = self._info(OK, 0)
+        return observations, {agent: dict(info) for agent in self.agents}
 
     def step(
         self, actions: dict[str, int]
@@ -382,11 +382,11 @@ class HoseParallelEnv(_HoseShell, ParallelEnv):
         rewards = dict.fromkeys(agents, reward)
         terminations = dict.fromkeys(agents, terminated)
         truncations = dict.fromkeys(agents, truncated)
-        infos = {}
-        for agent in agents:
-            info = self._info(outcome, bits)
-            info["executed_action"] = int(executed[self._index[agent]])
-            infos[agent] = info
+        info = self._info(outcome, bits)
+        infos = {
+            agent: {**info, "executed_action": int(executed[self._index[agent]])}
+            for agent in agents
+        }
         if terminated or truncated:
             self.agents = []
         return observations, rewards, terminations, truncations, infos

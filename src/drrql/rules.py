@@ -24,6 +24,10 @@ The classes, each evaluated on its own after the move (all violated classes are 
    (robot k is attached to segments k and k+1). A robot "moved" when its cell changed; the
    area swept by the hose between old and new polyline is not otherwise checked (SPEC §1 as
    written).
+
+The kernel trusts its inputs (shapes, dtypes, cells): validation is the shell's job
+(:class:`drrql.HoseTask` and the environments), and a wrongly shaped array here is undefined
+behaviour, not an error.
 """
 
 from __future__ import annotations
@@ -101,7 +105,7 @@ def build_disc(max_d2: int) -> tuple[np.ndarray, np.ndarray, int]:
 def _orientation(ax, ay, bx, by, cx, cy):
     """Sign of the cross product (b − a) × (c − a): 1 left turn, −1 right turn, 0 collinear."""
     cross = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
-    return (cross > 0) - (cross < 0)
+    return int(cross > 0) - int(cross < 0)
 
 
 @njit(cache=True, inline="always")

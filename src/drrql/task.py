@@ -97,6 +97,7 @@ class HoseTask:
     penalty_per_class: bool = False
     """Give ``violation_reward`` once per violated class (the authors' code) instead of once."""
 
+    _square: bool = field(init=False, repr=False, compare=False)
     _layout: rules.Layout = field(init=False, repr=False, compare=False)
     _disc: np.ndarray = field(init=False, repr=False, compare=False)
     _disc_index: np.ndarray = field(init=False, repr=False, compare=False)
@@ -108,6 +109,7 @@ class HoseTask:
             if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
                 raise ConfigError(name, f"{value!r} is not allowed; must be an integer ≥ 1")
             set_(self, name, int(value))
+        set_(self, "_square", self.half_height is None)
         if self.half_height is None:
             set_(self, "half_height", self.half_width)
         hh = self.half_height
@@ -268,6 +270,8 @@ class HoseTask:
             raise ConfigError(
                 sorted(unknown)[0], f"unknown field; allowed: {', '.join(task_fields())}"
             )
+        if "half_width" in changes and "half_height" not in changes and self._square:
+            changes["half_height"] = None  # a square grid stays square
         return dataclasses.replace(self, **changes)
 
     # ------------------------------------------------------------------ the shell over the kernel
