@@ -7,11 +7,13 @@ pyplot, no global backend change); matplotlib is imported inside the functions s
 What is drawn (cell centres are the integer points; y grows upwards):
 
 * the grid cells (light lines) and its bounds (a dark frame);
-* the source, a dark square labelled ``S`` in its cell's lower-left corner;
-* the goal cell, a green square labelled ``G`` in its upper-left corner;
-* the hose, a thick polyline source → R1 → … → RN under the robots;
-* the robots, numbered discs R1 … RN; the tip robot RN is gold, the others light blue;
-* with ``previous`` positions, each moved robot's path (old cell → new cell) as a thin arrow.
+* the source, a dark box ``S`` over the hose's fixed end (labelled in the cell's corner when a
+  robot stands on it);
+* the goal cell, a green square labelled ``G`` in its upper-left corner (framed when reached);
+* the hose, a thick blue polyline source → R1 → … → RN under the robots;
+* the robots, numbered discs R1 … RN; the tip robot RN is gold, the others light blue; robots
+  sharing a cell are drawn smaller, side by side;
+* with ``previous`` positions, each moved robot's old cell as a dashed ghost and an arrow to it.
 
 Violations (names from :data:`drrql.VIOLATION_NAMES`) are highlighted in red; which robot or
 segment is at fault is found by running the compiled rules (:mod:`drrql.rules`) on
@@ -50,6 +52,7 @@ from .constants import (
     OUT_OF_BOUNDS_BIT,
     OVERSTRETCH_BIT,
     VIOLATION_NAMES,
+    violation_names,
 )
 from .task import HoseTask, MoveResult, check_action
 
@@ -86,7 +89,7 @@ _HOLD_LAST = 3.0  # the last GIF frame lasts this many frame durations (at least
 # --------------------------------------------------------------------------- analysis
 
 
-def _as_positions(task: HoseTask, positions: Any, name: str = "positions") -> np.ndarray:
+def as_positions(task: HoseTask, positions: Any, name: str = "positions") -> np.ndarray:
     """An (N, 2) int64 array of cells; unlike HoseTask.check_positions, cells may be off the grid
     (a move's result after an ``out_of_bounds`` violation is drawn too)."""
     if positions is None:
@@ -227,6 +230,12 @@ def hose_crossings(task: HoseTask, pos: np.ndarray, previous: np.ndarray | None)
     return Crossings(sorted(set(points)), sorted(segments), movers, sorted(old_segments))
 
 
+def static_violations(task: HoseTask, positions: Any) -> tuple[str, ...]:
+    """The classes a configuration violates on its own (no move: old = new), by the kernel."""
+    verts = _vertices(task, as_positions(task, positions))
+    return violation_names(int(rules.violated_classes(verts, verts, task.layout)))
+
+
 def outcome_text(task: HoseTask, pos: np.ndarray, violations: Sequence[str]) -> str:
     """``UTS: …`` when a class is violated, ``goal`` when the tip is on the goal, else ``ok``."""
     if violations:
@@ -320,8 +329,8 @@ def draw(
     """
     from matplotlib.patches import Circle, FancyArrowPatch, Rectangle
 
-    pos = _as_positions(task, positions)
-    prev = None if previous is None else _as_positions(task, previous, "previous")
+    pos = as_positions(task, positions)
+    prev = None if previous is None else as_positions(task, previous, "previous")
     viol = _check_violations(violations)
     if limits is None:
         limits = _limits(task, pos, prev)
@@ -363,14 +372,20 @@ def draw(
 
     # goal and source cells
     gx, gy = task.goal
-    ax.add_patch(Rectangle((gx - 0.5, gy - 0.5), 1, 1, fc=_GOAL, ec="#2e7d32", lw=1.2, zorder=1))
+    corner_font = min(font * 0.75, cell_pt * 0.24)  # fits the cell corner beside a robot
+    reached = not viol and tuple(map(int, pos[-1])) == task.goal
+    ax.add_patch(
+        Rectangle(
+            (gx - 0.5, gy - 0.5), 1, 1, fc=_GOAL, ec="#2e7d32", lw=2.5 if reached else 1.2, zorder=1
+        )
+    )
     ax.text(
-        gx - 0.42,
-        gy + 0.42,
+        gx - 0.46,
+        gy + 0.46,
         "G",
         ha="left",
         va="top",
-        fontsize=font * 0.8,
+        fontsize=corner_font,
         fontweight="bold",
         color="#1b5e20",
         zorder=6,
@@ -386,7 +401,7 @@ def draw(
             "S",
             ha="left",
             va="bottom",
-            fontsize=font * 0.75,
+            fontsize=corner_font,
             fontweight="bold",
             color="white",
             zorder=7,
@@ -669,7 +684,8 @@ def _move_label(
     return ", ".join(parts)
 
 
-def _frame_title(task: HoseTask, frames: Sequence[Frame], i: int, mode: str | None) -> str:
+def frame_title(task: HoseTask, frames: Sequence[Frame], i: int, mode: str | None) -> str:
+    """``move i/n · what moved`` for frame ``i`` of an episode."""
     result = frames[i][1]
     turn = (i - 1) % task.n_robots if mode == "round_robin" and i else None
     label = _move_label(task, result, frames[i - 1][0] if i else frames[0][0], turn)
@@ -716,7 +732,7 @@ def save_gif(
                 format="GIF",
             )
 
-    all_pos = [_as_positions(task, p, f"frames[{i}]") for i, (p, _) in enumerate(frames)]
+    all_pos = [as_positions(task, p, f"frames[{i}]") for i, (p, _) in enumerate(frames)]
     limits = _limits(task, *all_pos)
     fig, ax = _figure(limits)
     writer = _Writer(fps=fps)
@@ -726,7 +742,7 @@ def save_gif(
             if callable(title):
                 text = title(i)
             else:
-                text = _frame_title(task, frames, i, mode)
+                text = frame_title(task, frames, i, mode)
                 if title:
                     text = f"{title} · {text}"
             draw(
@@ -744,6 +760,10 @@ def save_gif(
 
 __all__ = [
     "MODES",
+    "Crossings",
+    "as_positions",
+    "frame_title",
+    "static_violations",
     "colliding_robots",
     "draw",
     "episode_frames",

@@ -1,0 +1,379 @@
+"""The ``drrql`` command line.
+
+One function per subcommand registers its parser on the subparsers (``add_*_command``) and sets
+``func`` to the function that runs it; :data:`SUBCOMMANDS` lists the registrars, so a new
+subcommand is one ``add_*_command`` function appended there. A command function takes the parsed
+arguments and returns the exit status; it raises :class:`CliError` (or :class:`drrql.ConfigError`)
+for a bad argument, which :func:`main` prints as one line on stderr and turns into exit status 2.
+
+Heavy modules (matplotlib, the learners) are imported inside the command functions, so that
+``drrql --help`` stays quick.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import os
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from . import __version__
+from .constants import ACTION_NAMES, N_ACTIONS
+from .errors import ConfigError
+
+PROG = "drrql"
+
+
+class CliError(ValueError):
+    """A bad command-line argument; the message names the option (or field) at fault."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one line on stderr and exit status 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+_Formatter = argparse.RawDescriptionHelpFormatter
+
+
+# --------------------------------------------------------------------------- shared parsing
+
+
+def parse_value(text: str) -> Any:
+    """A ``--set`` value: a Python literal (``3.0``, ``[(1,0),(2,0)]``, ``None``, ``True``), else
+    the text itself."""
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
+        return text
+
+
+def parse_sets(items: Sequence[str] | None) -> dict[str, Any]:
+    """``field=value`` pairs of HoseTask fields (the last one wins for a repeated field)."""
+    from .task import task_fields
+
+    allowed = task_fields()
+    out: dict[str, Any] = {}
+    for item in items or ():
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise CliError(f"--set: {item!r} is not allowed; expected field=value")
+        if name not in allowed:
+            raise CliError(f"--set {name}: unknown field; allowed: {', '.join(allowed)}")
+        out[name] = parse_value(value.strip())
+    return out
+
+
+def build_task(map_file: str | None, sets: Sequence[str] | None):
+    """The HoseTask of ``--map FILE`` (an ASCII map) and ``--set field=value`` options."""
+    from .task import HoseTask
+
+    fields = parse_sets(sets)
+    try:
+        if map_file is None:
+            return HoseTask(**fields)
+        try:
+            with open(map_file, encoding="utf-8") as fh:
+                text = fh.read()
+        except OSError as err:
+            raise CliError(f"--map: cannot read {map_file!r}: {err.strerror or err}") from None
+        return HoseTask.from_map(text, **fields)
+    except ConfigError as err:
+        where = f"--map {map_file}: " if err.field == "map" else "--set "
+        raise CliError(f"{where}{err}") from None
+
+
+def _int(text: str, option: str) -> int:
+    try:
+        return int(text.strip())
+    except ValueError:
+        raise CliError(f"{option}: {text.strip()!r} is not an integer") from None
+
+
+def parse_positions(text: str, n_robots: int) -> list[tuple[int, int]]:
+    """``"x,y;x,y;…"``: one cell per robot, in hose order."""
+    cells = [c for c in text.replace(" ", "").split(";") if c]
+    if len(cells) != n_robots:
+        raise CliError(
+            f"--positions: {len(cells)} cells given; expected {n_robots} (one per robot, 'x,y;x,y')"
+        )
+    out = []
+    for i, cell in enumerate(cells):
+        parts = cell.split(",")
+        if len(parts) != 2:
+            raise CliError(f"--positions: cell {i + 1} {cell!r} is not 'x,y'")
+        out.append((_int(parts[0], "--positions"), _int(parts[1], "--positions")))
+    return out
+
+
+_ACTION_WORDS = {name: i for i, name in enumerate(ACTION_NAMES)} | {
+    name[0]: i for i, name in enumerate(ACTION_NAMES)
+}
+
+
+def parse_action(token: str, where: str) -> int:
+    """One action: its index 0 … 4, its name (up, right, down, left, none) or first letter."""
+    token = token.strip().lower()
+    if token in _ACTION_WORDS:
+        return _ACTION_WORDS[token]
+    try:
+        value = int(token)
+    except ValueError:
+        value = -1
+    if not 0 <= value < N_ACTIONS:
+        allowed = ", ".join(f"{i} {n}" for i, n in enumerate(ACTION_NAMES))
+        raise CliError(f"--actions: {where}: {token!r} is not an action; allowed: {allowed}")
+    return value
+
+
+def parse_actions(text: str, mode: str, n_robots: int) -> list[Any]:
+    """Joint mode: ``"a,a,a,a;a,a,a,a;…"``, one vector of N actions per step. Round-robin mode:
+    ``"a;a;a"`` or ``"a,a,a"``, one action per local step (robot t mod N)."""
+    text = text.strip()
+    if mode == "joint":
+        steps = [s for s in text.split(";") if s.strip()]
+        out = []
+        for t, step in enumerate(steps):
+            tokens = step.split(",")
+            if len(tokens) != n_robots:
+                raise CliError(
+                    f"--actions: step {t + 1} has {len(tokens)} actions; expected {n_robots} "
+                    "(one per robot, steps separated by ';')"
+                )
+            out.append([parse_action(a, f"step {t + 1}") for a in tokens])
+        return out
+    tokens = [a for a in text.replace(";", ",").split(",") if a.strip()]
+    return [parse_action(a, f"step {t + 1}") for t, a in enumerate(tokens)]
+
+
+def _nonnegative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} is not allowed; must be ≥ 0")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (value > 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"{text} is not allowed; must be a number > 0")
+    return value
+
+
+# --------------------------------------------------------------------------- render
+
+_RENDER_EPILOG = """\
+examples:
+  drrql render --out start.png
+      the paper's start configuration
+  drrql render --positions "1,3;3,0;2,4;2,6" --out stretched.png
+      one configuration; a violated rule is highlighted in red
+  drrql render --actions "0,2,0,0" --out step.png
+      the state after one joint move (here the R2-R3 segment is overstretched)
+  drrql render --mode round_robin --actions "up;right;none;left;down" --out rr.gif
+      an animation of round-robin moves (robot t mod N moves at local step t)
+  drrql render --random 200 --seed 3 --mode round_robin --fps 6 --out random.gif
+      uniformly random play until the first terminal move (or 200 moves)
+  drrql render --map tiny.txt --set max_segment=2.0 --random 50 --out tiny.gif
+      a task from an ASCII map (S source, 1-9 robots, G goal, . free; top row = largest y)
+  drrql render --set "start=[(1,0),(2,0)]" --set goal="(-2,0)" --set half_width=3 --out two.png
+
+actions: 0 up (y+1), 1 right (x+1), 2 down (y-1), 3 left (x-1), 4 none; names and first letters
+(u r d l n) work too. An animation stops at the first terminal move (goal or a violation), which
+its last frame shows highlighted.
+"""
+
+
+def add_render_command(subparsers: Any) -> None:
+    """Register ``drrql render``."""
+    from .task import task_fields
+
+    p = subparsers.add_parser(
+        "render",
+        help="draw a configuration (.png) or animate an episode (.gif)",
+        description=(
+            "Draw one configuration of the hose task as a PNG (the start, --positions, or the\n"
+            "state after the actions), or animate an episode as a GIF, one frame per move."
+        ),
+        epilog=_RENDER_EPILOG,
+        formatter_class=_Formatter,
+    )
+    task = p.add_argument_group("task")
+    task.add_argument(
+        "--map", metavar="FILE", help="an ASCII map of the task (default: the paper's)"
+    )
+    task.add_argument(
+        "--set",
+        metavar="FIELD=VALUE",
+        action="append",
+        default=[],
+        help="set a HoseTask field (a Python literal, else a string); repeatable. Fields: "
+        + ", ".join(task_fields()),
+    )
+    play = p.add_argument_group("what to draw")
+    play.add_argument(
+        "--positions",
+        metavar='"x,y;x,y;..."',
+        help="robot cells R1…RN (default: the task's start); the actions start from them",
+    )
+    which = play.add_mutually_exclusive_group()
+    which.add_argument(
+        "--actions",
+        metavar='"a,a,a,a;..."',
+        help="joint mode: one vector of N actions per step, steps separated by ';'; "
+        "round_robin mode: one action per local step ('a;a;a')",
+    )
+    which.add_argument(
+        "--random",
+        metavar="STEPS",
+        type=_nonnegative_int,
+        help="STEPS uniformly random moves (see --seed)",
+    )
+    play.add_argument("--seed", type=int, help="seed of --random (default 0)")
+    play.add_argument(
+        "--mode",
+        choices=("joint", "round_robin"),
+        default="joint",
+        help="joint moves (all robots at once) or round-robin local moves (default: joint)",
+    )
+    out = p.add_argument_group("output")
+    out.add_argument(
+        "--out", metavar="PATH", required=True, help="the file to write: .png (a picture) or .gif"
+    )
+    out.add_argument(
+        "--fps", type=_positive_float, default=4.0, help="GIF frames per second (default: 4)"
+    )
+    out.add_argument("--title", help="a title line above the outcome")
+    p.set_defaults(func=cmd_render)
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    """Run ``drrql render``."""
+    ext = os.path.splitext(args.out)[1].lower()
+    if ext not in (".png", ".gif"):
+        raise CliError(f"--out: extension {ext or '(none)'!r} is not allowed; use .png or .gif")
+    directory = os.path.dirname(os.path.abspath(args.out))
+    if not os.path.isdir(directory):
+        raise CliError(f"--out: directory {directory!r} does not exist")
+    if os.path.isdir(args.out):
+        raise CliError(f"--out: {args.out!r} is a directory")
+    if args.seed is not None and args.random is None:
+        raise CliError("--seed: only with --random")
+
+    from . import render
+
+    task = build_task(args.map, args.set)
+    start = None if args.positions is None else parse_positions(args.positions, task.n_robots)
+    if args.actions is not None:
+        actions = parse_actions(args.actions, args.mode, task.n_robots)
+    elif args.random is not None:
+        actions = render.random_actions(task, args.random, args.seed or 0, args.mode)
+    else:
+        actions = None
+
+    if actions is None:  # one configuration
+        if start is None:
+            frames = [(task.start_positions, None)]
+            violations: tuple[str, ...] = ()
+        else:
+            try:
+                violations = render.static_violations(task, start)
+            except ValueError as err:
+                raise CliError(f"--positions: {err}") from None
+            frames = [(render.as_positions(task, start), None)]
+    else:
+        for i, cell in enumerate(start or ()):
+            if not task.in_grid(cell):
+                raise CliError(
+                    f"--positions: cell {i + 1} {cell} is off the grid; actions must start on it"
+                )
+        try:
+            frames = render.episode_frames(task, actions, mode=args.mode, start=start)
+        except ValueError as err:
+            raise CliError(f"--actions: {err}") from None
+        violations = ()
+
+    last_pos, last = frames[-1]
+    moves = len(frames) - 1
+    if last is not None:
+        violations = last.violations
+    outcome = render.outcome_text(task, last_pos, violations)
+    if ext == ".png":
+        if actions is None:
+            heading = "start" if start is None else "positions"
+        else:
+            heading = render.frame_title(task, frames, moves, args.mode)
+        if args.title:
+            heading = f"{args.title} · {heading}"
+        render.save_png(
+            task,
+            args.out,
+            last_pos,
+            violations,
+            title=heading,
+            previous=frames[-2][0] if moves else None,
+        )
+        print(f"wrote {args.out}: after {moves} move(s), {outcome}")
+    else:
+        render.save_gif(task, frames, args.out, fps=args.fps, title=args.title, mode=args.mode)
+        print(f"wrote {args.out}: {len(frames)} frame(s), {moves} move(s), {outcome}")
+    return 0
+
+
+# --------------------------------------------------------------------------- main
+
+#: The subcommand registrars, in the order ``--help`` lists them.
+SUBCOMMANDS: list[Callable[[Any], None]] = [add_render_command]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``drrql`` parser with every subcommand registered."""
+    parser = _Parser(
+        prog=PROG,
+        description="Distributed Round-Robin Q-Learning with Modular State-Action Vetoes for\n"
+        "multirobot hose transportation (Fernandez-Gauna et al., PLoS ONE 2015).",
+        epilog="Run 'drrql COMMAND --help' for a command's options and examples.",
+        formatter_class=_Formatter,
+    )
+    parser.add_argument("--version", action="version", version=f"{PROG} {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
+    for register in SUBCOMMANDS:
+        register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``drrql`` command line; returns the exit status (0 ok, 2 bad arguments)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version and usage errors
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    func = getattr(args, "func", None)
+    if func is None:
+        parser.print_usage(sys.stderr)
+        print(f"{PROG}: error: a command is required (see '{PROG} --help')", file=sys.stderr)
+        return 2
+    try:
+        return int(func(args) or 0)
+    except (CliError, ConfigError) as err:
+        print(f"{PROG} {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f"{PROG} {args.command}: error: {err}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
