@@ -289,7 +289,7 @@ class HoseTask:
         off = ~((np.abs(arr[:, 0]) <= self.half_width) & (np.abs(arr[:, 1]) <= self.half_height))
         if off.any():
             r = int(np.flatnonzero(off)[0])
-            raise ValueError(f"{name}[{r}]: {tuple(arr[r])} is off the grid ({self._grid_text()})")
+            raise ValueError(f"{name}[{r}]: {tuple(int(v) for v in arr[r])} is off the grid ({self._grid_text()})")
         return arr
 
     def check_actions(self, actions: Any) -> np.ndarray:
