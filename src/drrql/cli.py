@@ -331,10 +331,121 @@ def cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- train
+
+_TRAIN_EPILOG = """\
+examples:
+  drrql train --episodes 10000 --seed 0 --out runs/drrql-msav-s0
+  drrql train --learner drrql --preset authors-code --episodes 2000 --out runs/a
+  drrql train --out runs/b alpha=0.2 lam=0.9 check_crossing=False
+  drrql train --config my.toml --out runs/c       (flat keys or [task]/[learner] tables)
+
+Fields (task and learner alike) are set as FIELD=VALUE after the options; see
+drrql.config.LearnerConfig and drrql.HoseTask for every field and its default.
+"""
+
+
+def parse_overrides(items: Sequence[str] | None) -> dict[str, Any]:
+    """``field=value`` pairs of any run-config field (checked by the config)."""
+    out: dict[str, Any] = {}
+    for item in items or ():
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise CliError(f"{item!r} is not allowed; expected FIELD=VALUE")
+        out[name] = parse_value(value.strip())
+    return out
+
+
+def run_config_from_args(args: argparse.Namespace):
+    """The RunConfig of --config, --preset, --learner, --episodes and FIELD=VALUE overrides."""
+    from .config import RunConfig, read_toml_overrides
+
+    flat: dict[str, Any] = {}
+    preset = None
+    if args.config:
+        flat, preset = read_toml_overrides(args.config)
+    preset = args.preset or preset or "paper"
+    flat.update(parse_overrides(args.overrides))
+    if args.learner is not None:
+        flat["learner"] = args.learner
+    if args.episodes is not None:
+        flat["episodes"] = args.episodes
+    return RunConfig.from_overrides(flat, preset=preset)
+
+
+def add_train_command(subparsers: Any) -> None:
+    """``drrql train``: one learner, one seed, results on disk."""
+    from .config import PRESETS
+
+    p = subparsers.add_parser(
+        "train",
+        help="train one learner on one seed and write its run folder",
+        description="Train one learner with the paper's protocol and write manifest.json,\n"
+        "evaluations.csv, tip_cells.csv and tables.npz into --out (atomically).",
+        epilog=_TRAIN_EPILOG,
+        formatter_class=_Formatter,
+    )
+    p.add_argument(
+        "--learner", help="drrql-msav (default), drrql, drrql-comm, centralized, or a baseline"
+    )
+    p.add_argument("--episodes", type=_positive_int, help="n_e, training episodes (default 10000)")
+    p.add_argument("--seed", type=_nonnegative_int, default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--preset", choices=sorted(PRESETS), help="named settings bundle (default paper)"
+    )
+    p.add_argument("--config", metavar="FILE.toml", help="read fields from a TOML file first")
+    p.add_argument("--out", required=True, metavar="DIR", help="run folder to write")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing non-empty --out")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "overrides", nargs="*", metavar="FIELD=VALUE", help="set any task or learner field"
+    )
+    p.set_defaults(func=cmd_train)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    import time
+    from pathlib import Path
+
+    from .protocol import train
+    from .results import check_out_dir, write_run
+
+    config = run_config_from_args(args)
+    out = Path(args.out)
+    try:
+        check_out_dir(out, args.overwrite)
+    except FileExistsError as err:
+        raise CliError(str(err)) from None
+    t0 = time.perf_counter()
+    result = train(config, args.seed, progress=None if not args.no_progress else False)
+    write_run(out, result, time.perf_counter() - t0, overwrite=args.overwrite)
+    rr = result.first_goal("round_robin") or result.first_goal("joint")
+    reached = (
+        f"greedy policy first reached the goal at episode {rr.episode}"
+        if rr
+        else "greedy policy never reached the goal"
+    )
+    print(
+        f"wrote {out}: {config.learner.learner}, seed {args.seed}, {config.learner.episodes} episodes, "
+        f"{result.local_moves:,} local moves in {result.train_seconds:.1f} s "
+        f"(+{result.compile_seconds:.1f} s compile); {reached}; "
+        f"tip cells {result.tip_cells[-1][1] if result.tip_cells else 0}"
+    )
+    return 0
+
+
+def _positive_int(text: str) -> int:
+    value = _nonnegative_int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; must be ≥ 1")
+    return value
+
+
 # --------------------------------------------------------------------------- main
 
 #: The subcommand registrars, in the order ``--help`` lists them.
-SUBCOMMANDS: list[Callable[[Any], None]] = [add_render_command]
+SUBCOMMANDS: list[Callable[[Any], None]] = [add_train_command, add_render_command]
 
 
 def build_parser() -> argparse.ArgumentParser:

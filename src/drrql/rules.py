@@ -70,6 +70,7 @@ class Layout(NamedTuple):
     goal_y: int
     max_d2: int  # largest integer squared segment length allowed (⌊L²⌋)
     check_crossing: bool
+    max_cycles: int  # training cap in cycles (N local moves or one joint step)
     slip: float  # probability that an acting robot's action is replaced by a uniform one
     goal_reward: float
     violation_reward: float

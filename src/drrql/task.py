@@ -209,6 +209,7 @@ class HoseTask:
             goal_y=self.goal[1],
             max_d2=max_d2,
             check_crossing=self.check_crossing,
+            max_cycles=self.max_cycles,
             slip=self.slip,
             goal_reward=self.goal_reward,
             violation_reward=self.violation_reward,
@@ -289,7 +290,9 @@ class HoseTask:
         off = ~((np.abs(arr[:, 0]) <= self.half_width) & (np.abs(arr[:, 1]) <= self.half_height))
         if off.any():
             r = int(np.flatnonzero(off)[0])
-            raise ValueError(f"{name}[{r}]: {tuple(int(v) for v in arr[r])} is off the grid ({self._grid_text()})")
+            raise ValueError(
+                f"{name}[{r}]: {tuple(int(v) for v in arr[r])} is off the grid ({self._grid_text()})"
+            )
         return arr
 
     def check_actions(self, actions: Any) -> np.ndarray:

@@ -1,0 +1,164 @@
+"""Joint-policy composition from D-RR-QL tables by greedy message passing (paper Eq. 14–15).
+
+Robot δ(1) picks a_1 = argmax_{a∈A^e} Q_1(s_0, a) and sends the predicted next states with their
+probabilities under its learned model P̂_1(s_0, a_1, ·) to δ(2), which picks
+a_2 = argmax_a Σ_j P̂(s_1^j) (R̂(s_1^j) + γ² Q_2(s_1^j, a)), and so on; then all N actions are
+executed at once with the joint rule set. R̂ and γ^i are constant in a and drop out of each
+argmax; R̂ marks the goal states (positive reward), which are terminal.
+
+Choices where the paper is brief [ours, documented]:
+- a message entry whose (state, chosen action) has no transition in the model is passed on
+  unchanged (paper: "leaving unaltered the entries … for which no transition probability is
+  available"); so is a terminal entry (goal or UTS), and a robot whose message holds only
+  terminal entries does ``none``;
+- the safe set A^e of a robot is the intersection of its safe sets over the non-terminal entries;
+- an unvisited state has Q = 0; ties go to the lowest action (evaluations are deterministic).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .constants import N_ACTIONS, NONE, OK
+from .learners.round_robin import UTS_CODE, key_of, owner_of, safe_actions
+from .rules import (
+    copy_vertices,
+    decode_state_into,
+    encode_state,
+    joint_move_into,
+    obstacle_flags,
+    reward_of,
+    slip_action,
+)
+from .tables import find_row
+
+MAX_MESSAGE = 1 << 15
+
+
+@njit(cache=True)
+def _add_entry(codes, probs, terminal, m, code, prob, is_terminal):
+    """Add probability mass to ``code`` in the message (merging duplicates); returns the new size."""
+    for j in range(m):
+        if codes[j] == code:
+            probs[j] += prob
+            return m
+    if m == codes.shape[0]:
+        return m  # full (more than MAX_MESSAGE distinct predictions): the mass is dropped
+    codes[m] = code
+    probs[m] = prob
+    terminal[m] = is_terminal
+    return m + 1
+
+
+@njit(cache=True)
+def composed_actions(
+    lay, disc, disc_index, p, code0, keys, rowmap, q, flags, model_next, model_count, model_reward,
+    veto_fails, veto_tries, actions, buffers,
+):  # fmt: skip
+    """Fill ``actions`` (N,) with the composed joint action at state ``code0`` (Eq. 15)."""
+    codes, probs, terminal, codes2, probs2, terminal2, rows, verts, scratch = buffers
+    n = lay.n_robots
+    m = 1
+    codes[0] = code0
+    probs[0] = 1.0
+    terminal[0] = False
+    values = np.zeros(N_ACTIONS)
+    for i in range(n):
+        owner = owner_of(p.variant, i)
+        allowed = (1 << N_ACTIONS) - 1
+        values[:] = 0.0
+        live = 0
+        for j in range(m):
+            rows[j] = -1
+            if terminal[j]:
+                continue
+            live += 1
+            decode_state_into(codes[j], lay, disc, verts)
+            row = find_row(keys, rowmap, owner, key_of(p.variant, codes[j], i, n))
+            rows[j] = row
+            robot_flags = flags[owner, row] if row >= 0 else obstacle_flags(verts, i, lay, scratch)
+            allowed &= safe_actions(
+                veto_fails, veto_tries, p, verts, i, robot_flags, lay, disc_index
+            )
+            if row >= 0:
+                for a in range(N_ACTIONS):
+                    values[a] += probs[j] * q[owner, row, a]
+        best = NONE
+        if live > 0:
+            top = -np.inf
+            for a in range(N_ACTIONS):
+                if allowed >> a & 1 and values[a] > top:
+                    top = values[a]
+                    best = a
+        actions[i] = best
+        m2 = 0
+        for j in range(m):
+            row = rows[j]
+            total = 0
+            if row >= 0:
+                for k in range(model_next.shape[3]):
+                    total += model_count[owner, row, best, k]
+            if total == 0:
+                m2 = _add_entry(codes2, probs2, terminal2, m2, codes[j], probs[j], terminal[j])
+                continue
+            for k in range(model_next.shape[3]):
+                c = model_next[owner, row, best, k]
+                if c == -1:
+                    break
+                is_terminal = c == UTS_CODE or model_reward[owner, row, best, k] > 0.0
+                share = probs[j] * model_count[owner, row, best, k] / total
+                m2 = _add_entry(codes2, probs2, terminal2, m2, c, share, is_terminal)
+        for j in range(m2):
+            codes[j], probs[j], terminal[j] = codes2[j], probs2[j], terminal2[j]
+        m = m2
+
+
+def message_buffers(task) -> tuple:
+    """Scratch arrays for :func:`composed_actions`."""
+    size = min(5**task.n_robots, MAX_MESSAGE)
+    return (
+        np.empty(size, dtype=np.int64),
+        np.empty(size),
+        np.empty(size, dtype=np.bool_),
+        np.empty(size, dtype=np.int64),
+        np.empty(size),
+        np.empty(size, dtype=np.bool_),
+        np.empty(size, dtype=np.int64),
+        np.empty((task.n_robots + 1, 2), dtype=np.int64),
+        np.empty((task.n_robots + 1, 2), dtype=np.int64),
+    )
+
+
+@njit(cache=True)
+def evaluate_composed(
+    lay, disc, disc_index, start, p, max_steps, rng, keys, rowmap, q, flags, model_next, model_count,
+    model_reward, veto_fails, veto_tries, buffers,
+):  # fmt: skip
+    """One episode of the composed joint policy: (return Σ γ^{N·j} r_j, outcome, joint steps)."""
+    n = lay.n_robots
+    verts = start.copy()
+    new = np.empty_like(start)
+    actions = np.empty(n, dtype=np.int64)
+    executed = np.empty(n, dtype=np.int64)
+    gamma_n = p.gamma**n
+    ret = 0.0
+    discount = 1.0
+    outcome = OK
+    steps = 0
+    for _ in range(max_steps):
+        code = encode_state(verts, lay, disc_index)
+        composed_actions(
+            lay, disc, disc_index, p, code, keys, rowmap, q, flags, model_next, model_count, model_reward,
+            veto_fails, veto_tries, actions, buffers,
+        )  # fmt: skip
+        for r in range(n):
+            executed[r] = slip_action(actions[r], lay, rng)
+        outcome, bits = joint_move_into(verts, executed, lay, new)
+        ret += discount * reward_of(outcome, bits, lay)
+        discount *= gamma_n
+        steps += 1
+        if outcome != OK:
+            break
+        copy_vertices(new, verts)
+    return ret, outcome, steps

@@ -1,0 +1,305 @@
+"""Typed configuration of a run: the task, the learner and the protocol, plus named presets.
+
+A run is a function of (:class:`RunConfig`, seed). Every field has a docstring and the spec's
+default; configs change by :func:`dataclasses.replace` / :meth:`RunConfig.with_overrides`, which
+validate again. Flat ``field=value`` overrides (the CLI, TOML files) name task and learner
+fields alike: the two sets of names are disjoint.
+
+Presets (SPEC §2, "The authors' code as run"):
+
+- ``paper`` — the paper as written (the default): Eq. 12, no traces, γ^N bootstrap, learning
+  from failures, hose crossing checked, −1 per UTS.
+- ``authors-code`` — the authors' C++ code as run; each departure is its own field, so any one
+  can be switched alone: ``lam=0.9`` with ``trace_style="authors"`` (a new trace gets e = λ, all
+  decay by γλ per own turn, up to 49 traces, not cut after exploration), ``bootstrap="step"``
+  (γ, not γ^N), ``optimistic=true`` (only δ > 0 applied), ``update_on_failure=false`` (no Q update
+  on a turn with a negative reward, only a veto), ``goal_bootstrap=true`` (the last update at the
+  goal uses the max at the state after the robot's own last turn), ``check_crossing=false``,
+  ``penalty_per_class=true`` (−1 per violated class), ``tie_break="lowest"``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import numbers
+from dataclasses import dataclass, field
+from typing import Any
+
+from .errors import ConfigError
+from .task import HoseTask, task_fields
+
+#: The learners of the D-RR-QL family: (variant, vetoes).
+ROUND_ROBIN_LEARNERS = {
+    "drrql-msav": ("communication_free", True),
+    "drrql": ("communication_free", False),
+    "drrql-comm": ("communicating", True),
+    "centralized": ("centralized", True),
+}
+#: Joint-action baselines (issue 4) register here too; the protocol dispatches on the name.
+JOINT_LEARNERS: dict[str, str] = {}
+VARIANTS = ("communication_free", "communicating", "centralized")
+EXPLORATIONS = ("softmax", "epsilon")
+
+
+def learner_names() -> tuple[str, ...]:
+    """Every learner the protocol can train."""
+    return (*ROUND_ROBIN_LEARNERS, *JOINT_LEARNERS)
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """The learner and the training protocol (SPEC §2–3), with the paper's defaults."""
+
+    learner: str = "drrql-msav"
+    """Which learner: drrql-msav (default), drrql (no vetoes), drrql-comm, centralized, or a baseline."""
+    vetoes: bool | None = None
+    """Use MSAV vetoes; None means the learner's own default (on for drrql-msav, drrql-comm, centralized)."""
+    alpha: float = 0.1
+    """Learning rate α [code]."""
+    gamma: float = 0.9
+    """Discount γ per local move [code]; a joint step or a cycle is discounted by γ^N."""
+    lam: float = 0.0
+    """Eligibility-trace λ (0 = Eq. 12 exactly; the authors' code used 0.9)."""
+    max_traces: int = 49
+    """Most (state, action) traces a robot keeps (the oldest is dropped) [code]."""
+    watkins: bool = True
+    """Cut the traces after an exploratory (non-greedy) action (Watkins' Q(λ))."""
+    trace_style: str = "paper"
+    """"paper": a new trace gets e = 1 and all decay by γ^N λ per cycle; "authors": e = λ and γλ."""
+    exploration: str = "softmax"
+    """"softmax" (Safe Soft-Max with vetoes; paper Exp. 1) or "epsilon" (ε-greedy; Exp. 2)."""
+    tau0: float = 10.0
+    """Initial Soft-Max temperature τ0, decreased by τ0/n_e after each episode [code]."""
+    tau_min: float = 0.01
+    """Floor of the temperature [code]."""
+    epsilon0: float = 1.0
+    """Initial ε of ε-greedy, decreased by ε0/n_e after each episode (paper)."""
+    epsilon_min: float = 0.0
+    """Floor of ε."""
+    veto_threshold: float = 0.0
+    """A pair is vetoed once it failed and its failure rate reaches this (0: first failure) [ours]."""
+    bootstrap: str = "cycle"
+    """Communication-free bootstrap discount: "cycle" = γ^N (Eq. 12), "step" = γ (authors' code)."""
+    optimistic: bool = False
+    """Apply only positive TD errors δ > 0 (authors' code)."""
+    update_on_failure: bool = True
+    """Update Q on a turn whose rewards include a UTS (False: only the veto, authors' code)."""
+    goal_bootstrap: bool = False
+    """At the goal, bootstrap the last update with γ·max Q at the state after the robot's own last
+    turn (authors' code) instead of using the reward sum alone."""
+    tie_break: str = "random"
+    """Training-time greedy ties: "random" or "lowest" (authors' code). Evaluations: always lowest."""
+    episodes: int = 10_000
+    """n_e, the number of training episodes."""
+    eval_start: int = 500
+    """First evaluation after this many episodes (paper: 500)."""
+    eval_every: int = 500
+    """Evaluate the greedy policies every this many episodes (paper: 500)."""
+    eval_cycles: int = 120
+    """Evaluation cap in cycles (round-robin) or joint steps (composed, joint) [code]."""
+    eval_episodes: int = 0
+    """Evaluation episodes per evaluation point; 0 means 1 when slip = 0 (deterministic) else 10."""
+
+    def __post_init__(self) -> None:
+        if self.learner not in learner_names():
+            raise ConfigError(
+                "learner",
+                f"{self.learner!r} is not a learner; allowed: {', '.join(learner_names())}",
+            )
+        for name, lo, hi, lo_open in (
+            ("alpha", 0.0, 1.0, True),
+            ("gamma", 0.0, 1.0, False),
+            ("lam", 0.0, 1.0, False),
+            ("veto_threshold", 0.0, 1.0, False),
+            ("epsilon0", 0.0, 1.0, False),
+            ("epsilon_min", 0.0, 1.0, False),
+        ):
+            value = _number(self, name)
+            if not (lo < value <= hi if lo_open else lo <= value <= hi):
+                raise ConfigError(
+                    name,
+                    f"{value} is not allowed; must lie in {'(' if lo_open else '['}{lo}, {hi}]",
+                )
+        for name in ("tau0", "tau_min"):
+            if _number(self, name) <= 0:
+                raise ConfigError(name, f"{getattr(self, name)} is not allowed; must be > 0")
+        for name, lo in (
+            ("max_traces", 1),
+            ("episodes", 1),
+            ("eval_start", 1),
+            ("eval_every", 1),
+            ("eval_cycles", 1),
+            ("eval_episodes", 0),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < lo:
+                raise ConfigError(name, f"{value!r} is not allowed; must be an integer ≥ {lo}")
+            object.__setattr__(self, name, int(value))
+        for name, allowed in (
+            ("trace_style", ("paper", "authors")),
+            ("exploration", EXPLORATIONS),
+            ("bootstrap", ("cycle", "step")),
+            ("tie_break", ("random", "lowest")),
+        ):
+            if getattr(self, name) not in allowed:
+                raise ConfigError(
+                    name,
+                    f"{getattr(self, name)!r} is not allowed; choose one of {', '.join(allowed)}",
+                )
+        for name in ("watkins", "optimistic", "update_on_failure", "goal_bootstrap"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(
+                    name, f"{getattr(self, name)!r} is not allowed; must be true or false"
+                )
+        if self.vetoes is not None and not isinstance(self.vetoes, bool):
+            raise ConfigError(
+                "vetoes", f"{self.vetoes!r} is not allowed; must be true, false or unset"
+            )
+        if (
+            self.learner in ROUND_ROBIN_LEARNERS
+            and self.variant == "communicating"
+            and self.lam > 0
+        ):
+            raise ConfigError(
+                "lam",
+                "eligibility traces need the TD errors of every robot: use the communication-free "
+                "(drrql, drrql-msav) or centralized learner, or lam = 0",
+            )
+
+    @property
+    def variant(self) -> str:
+        """communication_free, communicating or centralized (D-RR-QL family only)."""
+        return (
+            ROUND_ROBIN_LEARNERS[self.learner][0]
+            if self.learner in ROUND_ROBIN_LEARNERS
+            else "joint"
+        )
+
+    @property
+    def uses_vetoes(self) -> bool:
+        """Whether MSAV vetoes are on (the field, else the learner's default)."""
+        if self.vetoes is not None:
+            return self.vetoes
+        return ROUND_ROBIN_LEARNERS.get(self.learner, ("", False))[1]
+
+    def eval_points(self) -> list[int]:
+        """Episode counts after which the greedy policies are evaluated."""
+        return list(range(self.eval_start, self.episodes + 1, self.eval_every))
+
+
+def _number(cfg: Any, name: str) -> float:
+    value = getattr(cfg, name)
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ConfigError(name, f"{value!r} is not a number")
+    object.__setattr__(cfg, name, float(value))
+    return float(value)
+
+
+def learner_fields() -> tuple[str, ...]:
+    """The names of LearnerConfig's fields."""
+    return tuple(f.name for f in dataclasses.fields(LearnerConfig))
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "authors-code": {
+        "lam": 0.9,
+        "trace_style": "authors",
+        "watkins": False,
+        "max_traces": 49,
+        "bootstrap": "step",
+        "optimistic": True,
+        "update_on_failure": False,
+        "goal_bootstrap": True,
+        "tie_break": "lowest",
+        "check_crossing": False,
+        "penalty_per_class": True,
+    },
+}
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything a run depends on but its seed."""
+
+    task: HoseTask = field(default_factory=HoseTask)
+    learner: LearnerConfig = field(default_factory=LearnerConfig)
+    preset: str = "paper"
+
+    @classmethod
+    def from_overrides(
+        cls, overrides: dict[str, Any] | None = None, preset: str = "paper"
+    ) -> RunConfig:
+        """A config from a preset and flat ``field=value`` overrides (task and learner fields)."""
+        if preset not in PRESETS:
+            raise ConfigError(
+                "preset", f"{preset!r} is not a preset; allowed: {', '.join(PRESETS)}"
+            )
+        return cls(preset=preset).with_overrides({**PRESETS[preset], **(overrides or {})})
+
+    def with_overrides(self, overrides: dict[str, Any]) -> RunConfig:
+        """A copy with flat overrides applied; unknown names raise ConfigError naming the key."""
+        task_names, learner_names_ = set(task_fields()), set(learner_fields())
+        task_changes, learner_changes = {}, {}
+        for key, value in overrides.items():
+            if key in task_names:
+                task_changes[key] = value
+            elif key in learner_names_:
+                learner_changes[key] = value
+            else:
+                raise ConfigError(
+                    key, "unknown field; allowed: " + ", ".join(sorted(task_names | learner_names_))
+                )
+        task = self.task.replace(**task_changes) if task_changes else self.task
+        learner = (
+            dataclasses.replace(self.learner, **learner_changes)
+            if learner_changes
+            else self.learner
+        )
+        return dataclasses.replace(self, task=task, learner=learner)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data (JSON/TOML friendly) of the full config."""
+        task = {name: _plain(getattr(self.task, name)) for name in task_fields()}
+        learner = {name: getattr(self.learner, name) for name in learner_fields()}
+        return {"preset": self.preset, "task": task, "learner": learner}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RunConfig:
+        """Inverse of :meth:`to_dict`."""
+        unknown = set(data) - {"preset", "task", "learner"}
+        if unknown:
+            raise ConfigError(sorted(unknown)[0], "unknown key; allowed: preset, task, learner")
+        flat = {**data.get("task", {}), **data.get("learner", {})}
+        return cls(preset=data.get("preset", "paper")).with_overrides(flat)
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
+def read_toml_overrides(path: str) -> tuple[dict[str, Any], str | None]:
+    """Flat overrides and the preset (if any) of a TOML run-config file.
+
+    Keys may be flat (``alpha = 0.2``) or grouped in ``[task]`` and ``[learner]`` tables; a
+    top-level ``preset`` names a preset. Unknown keys are refused by the config itself.
+    """
+    import tomllib
+
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except OSError as err:
+        raise ConfigError("config", f"cannot read {path!r}: {err.strerror or err}") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError("config", f"{path}: not valid TOML ({err})") from None
+    preset = data.pop("preset", None)
+    flat: dict[str, Any] = {}
+    for key, value in data.items():
+        if key in ("task", "learner") and isinstance(value, dict):
+            flat.update(value)
+        else:
+            flat[key] = value
+    return flat, preset
