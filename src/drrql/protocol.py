@@ -14,15 +14,18 @@ evaluation stream (used only by slip noise in evaluations), so a run is a functi
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .config import ROUND_ROBIN_LEARNERS, RunConfig
 from .constants import OUTCOME_NAMES
+from .npzio import load_npz, save_npz
 
 #: Builders of joint-action learners (filled by drrql.learners.baselines): name -> class.
 JOINT_LEARNER_CLASSES: dict[str, Callable[..., Any]] = {}
@@ -104,8 +107,16 @@ def train(
     *,
     progress: bool | None = None,
     on_evaluation: Callable[[RunResult], None] | None = None,
+    checkpoint: str | Path | None = None,
+    checkpoint_every: int = 0,
 ) -> RunResult:
-    """Run the protocol for one (config, seed); see the module docstring."""
+    """Run the protocol for one (config, seed); see the module docstring.
+
+    With ``checkpoint`` (a file path) and ``checkpoint_every`` = K > 0, the learner's arrays, both
+    random streams and the metrics so far are saved atomically every K episodes; a later call
+    with the same arguments resumes from that file and gives results identical to an
+    uninterrupted run (timings aside).
+    """
     cfg = config.learner
     result = RunResult(config=config, seed=int(seed))
     result.compile_seconds = warm_up(config)
@@ -115,16 +126,29 @@ def train(
     result.learner = learner
     n = config.task.n_robots
     points = cfg.eval_points()
-    stops = sorted(set(points) | {cfg.episodes})
-    bar = _progress_bar(cfg.episodes, f"{cfg.learner} seed {seed}", progress)
+    saves = (
+        set(range(checkpoint_every, cfg.episodes, checkpoint_every))
+        if checkpoint and checkpoint_every > 0
+        else set()
+    )
+    stops = sorted(set(points) | saves | {cfg.episodes})
     done = 0
+    if checkpoint is not None and Path(checkpoint).exists():
+        done = load_checkpoint(checkpoint, result, rng, eval_rng)
+    bar = _progress_bar(cfg.episodes, f"{cfg.learner} seed {seed}", progress)
+    if bar is not None:
+        bar.update(done)
     for stop in stops:
+        if stop <= done:
+            continue
         t0 = time.perf_counter()
         learner.train(done, stop, rng)
         result.train_seconds += time.perf_counter() - t0
         if bar is not None:
             bar.update(stop - done)
         done = stop
+        if stop in saves and stop not in points:
+            save_checkpoint(checkpoint, result, stop, rng, eval_rng)
         if stop not in points:
             continue
         t0 = time.perf_counter()
@@ -141,6 +165,8 @@ def train(
         result.eval_seconds += time.perf_counter() - t0
         if bar is not None:
             bar.set_postfix(tip_cells=learner.tip_cells, states=learner.visited_states())
+        if stop in saves:
+            save_checkpoint(checkpoint, result, stop, rng, eval_rng)
         if on_evaluation is not None:
             on_evaluation(result)
     if bar is not None:
@@ -161,3 +187,53 @@ def _progress_bar(total: int, desc: str, enabled: bool | None) -> Any:
     from tqdm import tqdm
 
     return tqdm(total=total, desc=desc, unit="ep", dynamic_ncols=True, leave=False)
+
+
+CHECKPOINT_VERSION = 1
+
+
+def save_checkpoint(
+    path: str | Path,
+    result: RunResult,
+    episode: int,
+    rng: np.random.Generator,
+    eval_rng: np.random.Generator,
+) -> None:
+    """Save the run's state after ``episode`` episodes (atomically)."""
+    meta = {
+        "version": CHECKPOINT_VERSION,
+        "episode": episode,
+        "config": result.config.to_dict(),
+        "seed": result.seed,
+        "rng": rng.bit_generator.state,
+        "eval_rng": eval_rng.bit_generator.state,
+        "evaluations": [vars(e) for e in result.evaluations],
+        "tip_cells": result.tip_cells,
+        "train_seconds": result.train_seconds,
+        "eval_seconds": result.eval_seconds,
+    }
+    arrays = {f"learner.{k}": v for k, v in result.learner.state_arrays().items()}
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+    save_npz(path, arrays)
+
+
+def load_checkpoint(
+    path: str | Path, result: RunResult, rng: np.random.Generator, eval_rng: np.random.Generator
+) -> int:
+    """Restore a checkpoint into ``result`` (its learner) and the two streams; returns its episode."""
+    arrays = load_npz(path)
+    meta = json.loads(arrays["meta"].tobytes().decode())
+    if meta.get("version") != CHECKPOINT_VERSION:
+        raise ValueError(f"{path}: checkpoint version {meta.get('version')} is not supported")
+    if meta["config"] != result.config.to_dict() or meta["seed"] != result.seed:
+        raise ValueError(f"{path}: the checkpoint belongs to another config or seed")
+    result.learner.load_state_arrays(
+        {k[len("learner.") :]: v for k, v in arrays.items() if k.startswith("learner.")}
+    )
+    rng.bit_generator.state = meta["rng"]
+    eval_rng.bit_generator.state = meta["eval_rng"]
+    result.evaluations = [Evaluation(**e) for e in meta["evaluations"]]
+    result.tip_cells = [tuple(t) for t in meta["tip_cells"]]
+    result.train_seconds = meta["train_seconds"]
+    result.eval_seconds = meta["eval_seconds"]
+    return int(meta["episode"])

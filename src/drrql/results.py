@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from . import __version__
+from .npzio import save_npz
 
 EVALUATION_COLUMNS = ("episode", "policy", "return", "outcome", "length", "cycles")
 TIMING_KEYS = (
@@ -69,8 +70,10 @@ def check_out_dir(out: Path, overwrite: bool) -> None:
         )
 
 
-def manifest_of(result: Any, wall_seconds: float) -> dict[str, Any]:
-    """The manifest of a RunResult."""
+def manifest_of(
+    result: Any, wall_seconds: float, extra: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """The manifest of a RunResult (``extra`` entries are added at the top level)."""
     learner = result.learner
     firsts = {}
     for policy in {e.policy for e in result.evaluations}:
@@ -111,6 +114,7 @@ def manifest_of(result: Any, wall_seconds: float) -> dict[str, Any]:
         "numpy": np.__version__,
         "numba": numba.__version__,
         "machine": f"{platform.system()} {platform.machine()} ({os.cpu_count()} cores)",
+        **(extra or {}),
     }
 
 
@@ -127,7 +131,13 @@ def tip_cells_csv(result: Any) -> str:
     return "episode,tip_cells\n" + "".join(f"{ep},{count}\n" for ep, count in result.tip_cells)
 
 
-def write_run(out: Path | str, result: Any, wall_seconds: float, overwrite: bool = False) -> Path:
+def write_run(
+    out: Path | str,
+    result: Any,
+    wall_seconds: float,
+    overwrite: bool = False,
+    extra: dict[str, Any] | None = None,
+) -> Path:
     """Write the run folder ``out`` atomically (see the module docstring)."""
     out = Path(out)
     check_out_dir(out, overwrite)
@@ -139,14 +149,11 @@ def write_run(out: Path | str, result: Any, wall_seconds: float, overwrite: bool
     try:
         _write_text(
             tmp / "manifest.json",
-            json.dumps(manifest_of(result, wall_seconds), indent=2, sort_keys=True) + "\n",
+            json.dumps(manifest_of(result, wall_seconds, extra), indent=2, sort_keys=True) + "\n",
         )
         _write_text(tmp / "evaluations.csv", evaluations_csv(result))
         _write_text(tmp / "tip_cells.csv", tip_cells_csv(result))
-        with open(tmp / "tables.npz", "wb") as fh:
-            np.savez_compressed(fh, **result.learner.state_arrays())
-            fh.flush()
-            os.fsync(fh.fileno())
+        save_npz(tmp / "tables.npz", result.learner.state_arrays())
         if out.exists():
             old = out.parent / f".{out.name}.old-{os.getpid()}"
             os.replace(out, old)
