@@ -16,6 +16,7 @@ import argparse
 import ast
 import os
 import sys
+import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -405,7 +406,6 @@ def add_train_command(subparsers: Any) -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    import time
     from pathlib import Path
 
     from .protocol import train
@@ -442,10 +442,118 @@ def _positive_int(text: str) -> int:
     return value
 
 
+# --------------------------------------------------------------------------- experiment
+
+_EXPERIMENT_EPILOG = """\
+examples:
+  drrql experiment quick                         (about a minute here)
+  drrql experiment exp1 --out runs/exp1 --workers 2
+  drrql experiment my_sweep.toml --backend ray --address auto
+  drrql reproduce --out runs/reproduce           (exp1 + plot + report)
+
+Shipped experiments: exp1, exp2, quick, ablations (see drrql/experiments/*.toml).
+Rerunning a command skips finished runs and resumes unfinished ones from their checkpoints.
+"""
+
+
+def _add_sweep_options(p: Any) -> None:
+    p.add_argument(
+        "--backend", choices=("local", "ray"), default="local", help="process pool (default) or Ray"
+    )
+    p.add_argument(
+        "--address", help="Ray cluster address (ray backend; default: start a local instance)"
+    )
+    p.add_argument("--workers", type=_positive_int, help="parallel runs (default: one per core)")
+    p.add_argument(
+        "--checkpoint-every",
+        type=_nonnegative_int,
+        default=5000,
+        metavar="K",
+        help="save each run's state every K episodes (0: never; default 5000)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (one line per run)")
+
+
+def add_experiment_command(subparsers: Any) -> None:
+    """``drrql experiment``: every (learner, preset, n_e, seed) run of an experiment."""
+    p = subparsers.add_parser(
+        "experiment",
+        help="run an experiment (shipped name or TOML file) on a local pool or Ray",
+        description="Run every (case, preset, n_e, seed) of an experiment; each run writes its own\n"
+        "folder atomically under OUT/runs/.",
+        epilog=_EXPERIMENT_EPILOG,
+        formatter_class=_Formatter,
+    )
+    p.add_argument(
+        "experiment", metavar="NAME|FILE", help="exp1, exp2, quick, ablations or a TOML file"
+    )
+    p.add_argument("--out", metavar="DIR", help="output folder (default runs/NAME)")
+    _add_sweep_options(p)
+    p.set_defaults(func=cmd_experiment)
+
+
+def _sweep(experiment_arg: str, out: str | None, args: argparse.Namespace):
+    from pathlib import Path
+
+    from .sweep import load_experiment, run_experiment
+
+    experiment = load_experiment(experiment_arg)
+    out_dir = Path(out or Path("runs") / experiment.name)
+    t0 = time.perf_counter()
+    run_experiment(
+        experiment,
+        out_dir,
+        backend=args.backend,
+        workers=args.workers,
+        address=args.address,
+        checkpoint_every=args.checkpoint_every,
+        progress=False if args.no_progress else None,
+    )
+    seconds = time.perf_counter() - t0
+    print(f"{experiment.name}: {len(experiment.runs)} runs in {out_dir} ({seconds:.0f} s)")
+    return out_dir
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    _sweep(args.experiment, args.out, args)
+    return 0
+
+
+def add_reproduce_command(subparsers: Any) -> None:
+    """``drrql reproduce``: the paper's Experiment 1, its figures and the report in one folder."""
+    p = subparsers.add_parser(
+        "reproduce",
+        help="reproduce the paper's Experiment 1: run it, plot it, write report.md",
+        description="drrql experiment EXPERIMENT + drrql plot + drrql report, into one folder.",
+        epilog=_EXPERIMENT_EPILOG,
+        formatter_class=_Formatter,
+    )
+    p.add_argument("--experiment", default="exp1", metavar="NAME|FILE", help="default exp1")
+    p.add_argument("--out", metavar="DIR", help="output folder (default runs/NAME)")
+    _add_sweep_options(p)
+    p.set_defaults(func=cmd_reproduce)
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from .plots import make_figures
+    from .report import write_report
+
+    out_dir = _sweep(args.experiment, args.out, args)
+    for path in make_figures(out_dir):
+        print(f"wrote {path}")
+    print(f"wrote {write_report(out_dir)}")
+    return 0
+
+
 # --------------------------------------------------------------------------- main
 
 #: The subcommand registrars, in the order ``--help`` lists them.
-SUBCOMMANDS: list[Callable[[Any], None]] = [add_train_command, add_render_command]
+SUBCOMMANDS: list[Callable[[Any], None]] = [
+    add_reproduce_command,
+    add_experiment_command,
+    add_train_command,
+    add_render_command,
+]
 
 
 def build_parser() -> argparse.ArgumentParser:
