@@ -206,3 +206,30 @@ def test_rules_are_mirror_symmetric(pos, actions):
 
 def test_paper_disc_has_49_offsets():
     assert PAPER.n_offsets == 49 and PAPER.n_states == 49**4 == 5_764_801
+
+
+@pytest.mark.parametrize("name", list(LAYOUTS))
+def test_incremental_single_mover_check_matches_the_full_rules(name):
+    """The learners' incremental check equals the full rule set on every move of valid states."""
+    from drrql.rules import local_move_into, obstacle_flags, valid_local_move_into
+
+    task = LAYOUTS[name]
+    lay = task.layout
+    rng = np.random.default_rng(zlib.crc32(name.encode()) + 1)
+    verts = task.start_vertices
+    full, fast = np.empty_like(verts), np.empty_like(verts)
+    checked = 0
+    for _ in range(700):
+        for robot in range(task.n_robots):
+            for action in range(5):
+                a = local_move_into(verts, robot, action, lay, full)
+                b = valid_local_move_into(verts, robot, action, lay, fast)
+                assert a == b, (name, verts.tolist(), robot, action)
+                checked += 1
+            assert obstacle_flags(verts, robot, lay, full) == obstacle_flags(
+                verts, robot, lay, fast, True
+            )
+        robot, action = int(rng.integers(task.n_robots)), int(rng.integers(5))
+        outcome, _ = local_move_into(verts, robot, action, lay, full)
+        verts = full.copy() if outcome == 0 else task.start_vertices
+    assert checked == 700 * task.n_robots * 5

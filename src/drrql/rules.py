@@ -246,6 +246,54 @@ def violated_classes(old, new, lay) -> int:
 
 
 @njit(cache=True)
+def single_mover_classes(old, new, v, lay) -> int:
+    """:func:`violated_classes` for a move of vertex v alone from a state ``old`` violating nothing.
+
+    The same rules, checked incrementally: pairs of unchanged segments were already fine in
+    ``old``, so only the mover's cell, its two segments and its path are tested — O(N) instead
+    of O(N²). The learners' hot loops use it (their states are valid by construction); the tests
+    check it against :func:`violated_classes` on every move of many valid states.
+    """
+    n = new.shape[0] - 1
+    x, y = new[v, 0], new[v, 1]
+    if x == old[v, 0] and y == old[v, 1]:
+        return 0
+    bits = 0
+    if abs(x) > lay.half_width or abs(y) > lay.half_height:
+        bits |= OUT_OF_BOUNDS_BIT
+    for w in range(1, n + 1):
+        if w != v and new[w, 0] == x and new[w, 1] == y:
+            bits |= COLLISION_BIT
+            break
+    for k in range(v, min(v + 1, n) + 1):  # the mover's segments v and v + 1
+        ddx, ddy = new[k, 0] - new[k - 1, 0], new[k, 1] - new[k - 1, 1]
+        if ddx * ddx + ddy * ddy > lay.max_d2:
+            bits |= OVERSTRETCH_BIT
+            break
+    if lay.check_crossing:
+        crossing = path_meets_old_hose(old, new, v)
+        for j in range(
+            max(v - 1, 1), min(v + 1, n - 1) + 1
+        ):  # joints j (segments j, j + 1) touching v, v + 1
+            if not crossing and _folds_back(
+                new[j - 1, 0], new[j - 1, 1], new[j, 0], new[j, 1], new[j + 1, 0], new[j + 1, 1]
+            ):
+                crossing = True
+        for s in range(v, min(v + 1, n) + 1):  # changed segment s against every non-adjacent one
+            for k in range(1, n + 1):
+                if crossing:
+                    break
+                if abs(k - s) >= 2 and segments_touch(
+                    new[s - 1, 0], new[s - 1, 1], new[s, 0], new[s, 1],
+                    new[k - 1, 0], new[k - 1, 1], new[k, 0], new[k, 1],
+                ):  # fmt: skip
+                    crossing = True
+        if crossing:
+            bits |= HOSE_CROSSING_BIT
+    return bits
+
+
+@njit(cache=True)
 def outcome_of(bits, new, lay) -> int:
     """The first violated class in the spec's order, else ``goal`` when the tip is on it, else ``ok``."""
     for c in range(N_CLASSES):
@@ -298,12 +346,27 @@ def local_move_into(verts, robot, action, lay, out):
 
 
 @njit(cache=True)
-def obstacle_flags(verts, robot, lay, scratch) -> int:
+def valid_local_move_into(verts, robot, action, lay, out):
+    """:func:`local_move_into` from a state known to violate nothing (the learners' states):
+    the same result, computed incrementally by :func:`single_mover_classes`."""
+    copy_vertices(verts, out)
+    out[robot + 1, 0] += ACTION_DELTAS[action, 0]
+    out[robot + 1, 1] += ACTION_DELTAS[action, 1]
+    bits = single_mover_classes(verts, out, robot + 1, lay)
+    return outcome_of(bits, out, lay), bits
+
+
+@njit(cache=True)
+def obstacle_flags(verts, robot, lay, scratch, valid=False) -> int:
     """Four flag bits (up, right, down, left): bit d set when 0-based robot's single move d
-    would cause ``collision`` or ``hose_crossing`` (SPEC §1). ``scratch``: an (N + 1, 2) buffer."""
+    would cause ``collision`` or ``hose_crossing`` (SPEC §1). ``scratch``: an (N + 1, 2) buffer.
+    ``valid``: ``verts`` is known to violate nothing (then the incremental check is used)."""
     flags = 0
     for d in range(4):
-        _, bits = local_move_into(verts, robot, d, lay, scratch)
+        if valid:
+            _, bits = valid_local_move_into(verts, robot, d, lay, scratch)
+        else:
+            _, bits = local_move_into(verts, robot, d, lay, scratch)
         if bits & OBSTACLE_BITS:
             flags |= 1 << d
     return flags

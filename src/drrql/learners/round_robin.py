@@ -51,6 +51,7 @@ from ..rules import (
     obstacle_flags,
     reward_of,
     slip_action,
+    valid_local_move_into,
 )
 from ..tables import SparseTable, find_or_insert, find_row
 from ..vetoes import ALL_ACTIONS, allowed_actions, new_vetoes, record
@@ -175,7 +176,7 @@ def row_of(keys, rowmap, size, flags, variant, verts, code, robot, lay, scratch)
         keys, rowmap, size, owner, key_of(variant, code, robot, lay.n_robots)
     )
     if inserted:
-        flags[owner, row] = obstacle_flags(verts, robot, lay, scratch)
+        flags[owner, row] = obstacle_flags(verts, robot, lay, scratch, True)
     return row
 
 
@@ -248,7 +249,7 @@ def train_episodes(
             if p.lam > 0.0 and p.watkins and not is_greedy(q[owner, row], allowed, action):
                 trace_len[owner] = 0
             executed = slip_action(action, lay, rng)
-            outcome, bits = local_move_into(verts, i, executed, lay, new)
+            outcome, bits = valid_local_move_into(verts, i, executed, lay, new)
             reward = reward_of(outcome, bits, lay)
             counters[LOCAL_MOVES] += 1
             if p.vetoes:
