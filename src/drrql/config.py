@@ -36,7 +36,12 @@ ROUND_ROBIN_LEARNERS = {
     "centralized": ("centralized", True),
 }
 #: Joint-action baselines (issue 4) register here too; the protocol dispatches on the name.
-JOINT_LEARNERS: dict[str, str] = {}
+JOINT_LEARNERS: dict[str, str] = {
+    "team-ql": "Team Q-learning (Littman 2001): one Q over states × 5^N joint actions",
+    "distributed-ql": "Distributed Q-learning (Lauer & Riedmiller 2000): optimistic local Q_i, π on strict improvement",
+    "coordinated-rl": "Coordinated RL (Guestrin et al. 2002): edge factors on the hose chain, variable elimination",
+    "hysteretic-ql": "Hysteretic Q-learning (Matignon et al. 2007): independent Q_i, rates α (δ ≥ 0) and β < α",
+}
 VARIANTS = ("communication_free", "communicating", "centralized")
 EXPLORATIONS = ("softmax", "epsilon")
 
@@ -99,6 +104,10 @@ class LearnerConfig:
     """Evaluation cap in cycles (round-robin) or joint steps (composed, joint) [code]."""
     eval_episodes: int = 0
     """Evaluation episodes per evaluation point; 0 means 1 when slip = 0 (deterministic) else 10."""
+    hysteretic_beta: float | None = None
+    """Hysteretic Q-learning's rate for negative TD errors, β in [0, α]; None means α/10."""
+    coordination_edges: tuple[tuple[int, ...], ...] | None = None
+    """Coordinated RL's coordination graph as factor scopes of 0-based robots; None: the hose chain."""
 
     def __post_init__(self) -> None:
         if self.learner not in learner_names():
@@ -151,6 +160,22 @@ class LearnerConfig:
                 raise ConfigError(
                     name, f"{getattr(self, name)!r} is not allowed; must be true or false"
                 )
+        if self.hysteretic_beta is not None:
+            beta = _number(self, "hysteretic_beta")
+            if not 0.0 <= beta <= self.alpha:
+                raise ConfigError(
+                    "hysteretic_beta",
+                    f"{beta} is not allowed; must lie in [0, alpha = {self.alpha}]",
+                )
+        if self.coordination_edges is not None:
+            try:
+                edges = tuple(tuple(int(v) for v in scope) for scope in self.coordination_edges)
+            except (TypeError, ValueError):
+                raise ConfigError(
+                    "coordination_edges",
+                    f"{self.coordination_edges!r} is not a list of robot tuples",
+                ) from None
+            object.__setattr__(self, "coordination_edges", edges)
         if self.vetoes is not None and not isinstance(self.vetoes, bool):
             raise ConfigError(
                 "vetoes", f"{self.vetoes!r} is not allowed; must be true, false or unset"
@@ -261,7 +286,7 @@ class RunConfig:
     def to_dict(self) -> dict[str, Any]:
         """Plain data (JSON/TOML friendly) of the full config."""
         task = {name: _plain(getattr(self.task, name)) for name in task_fields()}
-        learner = {name: getattr(self.learner, name) for name in learner_fields()}
+        learner = {name: _plain(getattr(self.learner, name)) for name in learner_fields()}
         return {"preset": self.preset, "task": task, "learner": learner}
 
     @classmethod

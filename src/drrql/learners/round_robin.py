@@ -55,12 +55,10 @@ from ..rules import (
 )
 from ..tables import SparseTable, find_or_insert, find_row
 from ..vetoes import ALL_ACTIONS, allowed_actions, new_vetoes, record
+from .common import FIRST_TRAIN_GOAL, LOCAL_MOVES, N_COUNTERS, TIP_CELLS, TRAIN_GOALS, mark_tip
 
 COMMUNICATION_FREE, COMMUNICATING, CENTRALIZED = 0, 1, 2
 UTS_CODE = -2  # model: the move ended in an undesired terminal state
-# counters[] slots
-LOCAL_MOVES, TIP_CELLS, FIRST_TRAIN_GOAL, TRAIN_GOALS = range(4)
-N_COUNTERS = 4
 
 
 class RRParams(NamedTuple):
@@ -188,16 +186,6 @@ def safe_actions(veto_fails, veto_tries, p, verts, robot, flags, lay, disc_index
     return allowed_actions(
         veto_fails, veto_tries, robot, verts, flags, lay, disc_index, p.veto_threshold
     )
-
-
-@njit(cache=True)
-def mark_tip(verts, lay, tip_seen, counters):
-    """Count the tip's cell if it is new."""
-    tip = verts.shape[0] - 1
-    x, y = verts[tip, 0] + lay.half_width, verts[tip, 1] + lay.half_height
-    if not tip_seen[x, y]:
-        tip_seen[x, y] = True
-        counters[TIP_CELLS] += 1
 
 
 @njit(cache=True)
