@@ -198,7 +198,7 @@ def parse_experiment(data: dict[str, Any]) -> Experiment:
 
 
 def run_one(
-    spec: RunSpec, out_dir: str, checkpoint_every: int = DEFAULT_CHECKPOINT_EVERY
+    spec: RunSpec, out_dir: str, experiment: str, checkpoint_every: int = DEFAULT_CHECKPOINT_EVERY
 ) -> dict[str, Any]:
     """Run one spec into ``out_dir/runs/<run_id>`` (resuming its checkpoint); returns its summary."""
     from .protocol import train
@@ -221,7 +221,7 @@ def run_one(
     )
     extra = {
         "experiment": {
-            "name": out.name,
+            "name": experiment,
             "run_id": spec.run_id,
             "label": spec.label,
             "preset": spec.preset,
@@ -294,9 +294,9 @@ def run_experiment(
     # the longest runs first, so the pool's tail is short
     todo.sort(key=lambda s: (-s.episodes, s.run_id))
     if backend == "ray":
-        _run_on_ray(todo, out, workers, address, checkpoint_every, finished)
+        _run_on_ray(todo, out, experiment.name, workers, address, checkpoint_every, finished)
     else:
-        _run_on_pool(todo, out, workers, checkpoint_every, finished)
+        _run_on_pool(todo, out, experiment.name, workers, checkpoint_every, finished)
     if bar is not None:
         bar.close()
     checkpoints = out / "checkpoints"
@@ -319,32 +319,32 @@ def _write_experiment_json(out: Path, experiment: Experiment) -> None:
     os.replace(tmp, path)
 
 
-def _run_on_pool(todo, out, workers, checkpoint_every, finished) -> None:
+def _run_on_pool(todo, out, name, workers, checkpoint_every, finished) -> None:
     if not todo:
         return
     workers = workers or os.cpu_count() or 1
     if workers == 1:
         for spec in todo:
-            finished(run_one(spec, str(out), checkpoint_every))
+            finished(run_one(spec, str(out), name, checkpoint_every))
         return
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     context = mp.get_context("spawn")  # no forked numba or thread state
     with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=context) as pool:
-        futures = [pool.submit(run_one, spec, str(out), checkpoint_every) for spec in todo]
+        futures = [pool.submit(run_one, spec, str(out), name, checkpoint_every) for spec in todo]
         for future in as_completed(futures):
             finished(future.result())
 
 
-def _run_on_ray(todo, out, workers, address, checkpoint_every, finished) -> None:
+def _run_on_ray(todo, out, name, workers, address, checkpoint_every, finished) -> None:
     try:
         import ray
     except ImportError:
         raise ConfigError("backend", "ray is not installed; pip install 'drrql[ray]'") from None
     if not todo:
         return
-    scratch = (out / "ray-tmp").resolve()
+    scratch = ray_scratch_dir(out)
     scratch.mkdir(parents=True, exist_ok=True)
     os.environ.setdefault("RAY_TMPDIR", str(scratch))
     started_here = not ray.is_initialized()
@@ -359,13 +359,26 @@ def _run_on_ray(todo, out, workers, address, checkpoint_every, finished) -> None
         ray.init(**kwargs)
     try:
         remote = ray.remote(num_cpus=1)(run_one)
-        pending = [remote.remote(spec, str(out.resolve()), checkpoint_every) for spec in todo]
+        pending = [remote.remote(spec, str(out.resolve()), name, checkpoint_every) for spec in todo]
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
             finished(ray.get(ready[0]))
     finally:
         if started_here:
             ray.shutdown()
+
+
+def ray_scratch_dir(out: Path) -> Path:
+    """Ray's scratch folder: ``OUT/ray-tmp``, unless that path is too long for the Unix sockets Ray
+    puts under it (107 bytes in all), then a short folder in the system's temp named after OUT."""
+    scratch = (out / "ray-tmp").resolve()
+    if len(str(scratch)) <= 40:
+        return scratch
+    import hashlib
+    import tempfile
+
+    digest = hashlib.sha1(str(scratch).encode()).hexdigest()[:10]
+    return Path(tempfile.gettempdir()) / f"drrql-ray-{digest}"
 
 
 def _bar(total: int, initial: int, name: str, enabled: bool | None) -> Any:
