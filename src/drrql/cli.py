@@ -545,6 +545,106 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- plot, report
+
+_PLOT_EPILOG = """\
+examples:
+  drrql plot runs/exp1            an experiment folder (experiment.json, runs/<run_id>/)
+  drrql plot runs/drrql-msav-s0   a single 'drrql train --out' run folder
+
+Writes DIR/figures/return.{png,svg} (greedy discounted return, paper Figs 4-5) and
+DIR/figures/tip_cells.{png,svg} (tip cells, Figs 6-9): one panel per n_e, one line per
+(label, preset, policy), the mean over seeds with a seeded 95% bootstrap band.
+"""
+
+_REPORT_EPILOG = """\
+examples:
+  drrql report runs/exp1
+  drrql report runs/exp1 --search both     also the joint-step optimum (minutes on the paper task)
+
+Writes DIR/report.md: the figures (drawn first when missing), the paper's claims beside the
+measured numbers, one row per (label, preset, n_e, policy), and the environment. Search optima
+are cached in DIR/optimum.json.
+"""
+
+
+def _results_dir(text: str):
+    from pathlib import Path
+
+    from .plots import folder_kind
+
+    directory = Path(text)
+    if folder_kind(directory) is None:
+        raise CliError(
+            f"{text}: not an experiment folder (no experiment.json) nor a run folder "
+            "(no manifest.json)"
+        )
+    return directory
+
+
+def add_plot_command(subparsers: Any) -> None:
+    """``drrql plot``: the paper's figures from a results folder."""
+    p = subparsers.add_parser(
+        "plot",
+        help="draw the return and tip-cell figures (PNG, SVG) of a results folder",
+        description="Draw the paper's figures from the result files alone into DIR/figures/.",
+        epilog=_PLOT_EPILOG,
+        formatter_class=_Formatter,
+    )
+    p.add_argument("dir", metavar="DIR", help="an experiment folder or a run folder")
+    p.set_defaults(func=cmd_plot)
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from .plots import ResultsFolderError, make_figures
+
+    directory = _results_dir(args.dir)
+    try:
+        paths = make_figures(directory)
+    except ResultsFolderError as err:
+        raise CliError(str(err)) from None
+    for path in paths:
+        print(path)
+    return 0
+
+
+def add_report_command(subparsers: Any) -> None:
+    """``drrql report``: report.md of a results folder."""
+    from .report import SEARCH_MODES
+
+    p = subparsers.add_parser(
+        "report",
+        help="write report.md: figures, the paper's claims beside ours, environment",
+        description="Write DIR/report.md from the result files alone (figures drawn when missing).",
+        epilog=_REPORT_EPILOG,
+        formatter_class=_Formatter,
+    )
+    p.add_argument("dir", metavar="DIR", help="an experiment folder or a run folder")
+    p.add_argument(
+        "--search",
+        choices=SEARCH_MODES,
+        default="auto",
+        help="optimum by search: auto (default: round-robin always, joint only where a "
+        "composed/joint greedy policy reached the goal), both, round-robin, none",
+    )
+    p.set_defaults(func=cmd_report)
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from .plots import ResultsFolderError, figure_paths, make_figures
+    from .report import write_report
+
+    directory = _results_dir(args.dir)
+    try:
+        if not all(path.is_file() for path in figure_paths(directory)):
+            for path in make_figures(directory):
+                print(path)
+        print(write_report(directory, search=args.search))
+    except ResultsFolderError as err:
+        raise CliError(str(err)) from None
+    return 0
+
+
 # --------------------------------------------------------------------------- main
 
 #: The subcommand registrars, in the order ``--help`` lists them.
@@ -553,6 +653,8 @@ SUBCOMMANDS: list[Callable[[Any], None]] = [
     add_experiment_command,
     add_train_command,
     add_render_command,
+    add_plot_command,
+    add_report_command,
 ]
 
 

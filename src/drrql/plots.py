@@ -1,0 +1,638 @@
+"""The paper's figures, drawn from result files alone (SPEC §3, Figs 4–9).
+
+Input is a results folder of one of two kinds:
+
+- an **experiment folder** — ``experiment.json`` (name, description, the runs it lists) and
+  ``runs/<run_id>/`` run folders written by the sweep; a listed run without a finished folder is
+  reported as missing and left out;
+- a **run folder** — ``manifest.json``, ``evaluations.csv`` and ``tip_cells.csv`` at its top, as
+  ``drrql train --out DIR`` writes it: one group of one run.
+
+A **group** is (label, preset, n_e); its runs are the seeds. The label and preset come from the
+manifest's ``experiment`` entry (a lone run folder: the learner's name and the config's preset).
+
+Figures, written into ``DIR/figures/`` as PNG and SVG (each atomically: a temporary file, then
+``os.replace``):
+
+- ``return.png`` / ``return.svg`` — the greedy discounted return against training episodes
+  (the paper's Figs 4–5): one panel per n_e, one line per (label, preset, policy);
+- ``tip_cells.png`` / ``tip_cells.svg`` — tip cells against training episodes (Figs 6–9): one
+  panel per n_e, one line per (label, preset); tip cells are counted per run, not per policy.
+
+Each line is the mean over the group's seeds at each evaluation point, with a 95 % bootstrap
+confidence band of that mean (:func:`scipy.stats.bootstrap`, percentile method, 9,999 resamples,
+``np.random.default_rng(0)`` afresh for every line, so a line's band depends on its own data
+only). With one seed, or seeds that all agree at a point, there is no band there, only the line.
+With several evaluation episodes per point (slip > 0), a seed's value at a point is the mean
+over them. Colour = learner label (the same label has the same colour in every figure; the
+paper's learners have fixed colours), line style = policy (round-robin and joint solid, composed
+dashed), marker = preset (paper ●, authors-code ▲); one legend below the panels explains the
+three. The x axis is logarithmic when a panel's last evaluation episode is more than
+:data:`LOG_X_RATIO` (100) times its first (exp2: 500 … 10^6), linear otherwise. A panel with more
+than :data:`RETURN_BINS` evaluation points (exp2) draws each run's returns averaged within that
+many bins (log-spaced on a log axis) before the mean and band over seeds, as its x label says;
+tip cells are never binned. Figures are reproducible byte for byte: SVG ids are salted with a
+fixed string (``svg.hashsalt``) and no date is written.
+
+matplotlib is imported inside the drawing functions (no pyplot, no global state: a
+:class:`matplotlib.figure.Figure` on its own canvas).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import warnings
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .results import read_evaluations, read_manifest, read_tip_cells
+
+#: Names of the figures (without extension) and the formats each is saved in.
+FIGURE_NAMES = ("return", "tip_cells")
+FIGURE_FORMATS = ("png", "svg")
+FIGURES_DIR = "figures"
+
+#: The paper's names of the learners (a lone run folder is labelled with these).
+DISPLAY_NAMES = {
+    "drrql-msav": "D-RR-QL+MSAV",
+    "drrql": "D-RR-QL",
+    "drrql-comm": "D-RR-QL comm.",
+    "centralized": "centralized RR-QL",
+    "team-ql": "Team-QL",
+    "distributed-ql": "D-QL",
+    "coordinated-rl": "C-RL",
+    "hysteretic-ql": "Hysteretic-QL",
+}
+#: Fixed colours of the paper's learners, so exp1 and exp2 figures agree.
+LEARNER_COLOURS = {
+    "drrql-msav": "#1f77b4",
+    "team-ql": "#d62728",
+    "distributed-ql": "#2ca02c",
+    "coordinated-rl": "#9467bd",
+    "drrql": "#ff7f0e",
+    "drrql-comm": "#17becf",
+    "centralized": "#8c564b",
+    "hysteretic-ql": "#e377c2",
+}
+#: Colours for labels beyond those (ablations), in order of first appearance.
+EXTRA_COLOURS = (
+    "#7f7f7f",
+    "#bcbd22",
+    "#393b79",
+    "#637939",
+    "#8c6d31",
+    "#843c39",
+    "#7b4173",
+    "#3182bd",
+    "#e6550d",
+    "#31a354",
+    "#756bb1",
+    "#636363",
+)
+POLICY_NAMES = {"round_robin": "round-robin", "composed": "composed", "joint": "joint"}
+POLICY_STYLES = {"round_robin": "-", "composed": "--", "joint": "-"}
+PRESET_MARKERS = {"paper": "o", "authors-code": "^"}
+EXTRA_MARKERS = ("s", "D", "v", "P", "X", "<", ">")
+#: The paper's figure numbers, by (figure, n_e).
+PAPER_FIGURES = {
+    ("return", 10_000): 4,
+    ("return", 20_000): 5,
+    ("tip_cells", 10_000): 6,
+    ("tip_cells", 20_000): 7,
+    ("tip_cells", 500_000): 8,
+    ("tip_cells", 1_000_000): 9,
+}
+BOOTSTRAP_RESAMPLES = 9_999
+CONFIDENCE = 0.95
+#: Salt of SVG element ids (``svg.hashsalt``), so the same files give byte-identical SVGs.
+SVG_HASHSALT = "drrql"
+#: A panel's x axis is logarithmic when its last evaluation episode / its first exceeds this.
+LOG_X_RATIO = 100
+#: Above this many evaluation points, a panel's returns are averaged in this many bins.
+RETURN_BINS = 150
+
+
+class ResultsFolderError(ValueError):
+    """The folder is neither an experiment folder nor a run folder, or holds no finished run."""
+
+
+# --------------------------------------------------------------------------- loading
+
+
+@dataclass(frozen=True)
+class Run:
+    """One finished run folder, read."""
+
+    run_id: str
+    path: Path
+    manifest: dict[str, Any]
+    evaluations: list[dict[str, Any]]  # rows of evaluations.csv, typed
+    tip_cells: list[tuple[int, int]]  # (episode, tip cells)
+    label: str
+    preset: str
+    learner: str
+    episodes: int
+    seed: int
+
+
+@dataclass(frozen=True)
+class Group:
+    """The runs (seeds) of one (label, preset, n_e)."""
+
+    label: str
+    preset: str
+    episodes: int
+    runs: tuple[Run, ...]
+
+    @property
+    def key(self) -> tuple[str, str, int]:
+        return (self.label, self.preset, self.episodes)
+
+    @property
+    def learner(self) -> str:
+        return self.runs[0].learner
+
+    @property
+    def exploration(self) -> str | None:
+        return self.runs[0].manifest.get("config", {}).get("learner", {}).get("exploration")
+
+    @property
+    def seeds(self) -> tuple[int, ...]:
+        return tuple(r.seed for r in self.runs)
+
+    @property
+    def policies(self) -> tuple[str, ...]:
+        """The greedy policies evaluated, in order of first appearance."""
+        seen: dict[str, None] = {}
+        for run in self.runs:
+            for row in run.evaluations:
+                seen.setdefault(row["policy"], None)
+        return tuple(seen)
+
+    def name(self) -> str:
+        """``label · preset · n_e 10,000``."""
+        return f"{self.label} · {self.preset} · n_e {self.episodes:,}"
+
+
+@dataclass(frozen=True)
+class Results:
+    """A results folder, read: its groups in the order the experiment lists them."""
+
+    root: Path
+    kind: str  # "experiment" or "run"
+    name: str
+    description: str
+    groups: tuple[Group, ...]
+    missing: tuple[str, ...]  # run ids listed in experiment.json without a finished folder
+
+    @property
+    def runs(self) -> tuple[Run, ...]:
+        return tuple(r for g in self.groups for r in g.runs)
+
+    @property
+    def presets(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(g.preset for g in self.groups))
+
+    @property
+    def episode_counts(self) -> tuple[int, ...]:
+        """The distinct n_e, ascending."""
+        return tuple(sorted({g.episodes for g in self.groups}))
+
+
+def folder_kind(directory: Path | str) -> str | None:
+    """The kind of a results folder: "experiment", "run", or None when it is neither."""
+    directory = Path(directory)
+    if (directory / "experiment.json").is_file():
+        return "experiment"
+    if (directory / "manifest.json").is_file():
+        return "run"
+    return None
+
+
+def load_results(directory: Path | str) -> Results:
+    """Read an experiment folder or a run folder (see the module docstring)."""
+    directory = Path(directory)
+    kind = folder_kind(directory)
+    if kind is None:
+        raise ResultsFolderError(
+            f"{directory}: not an experiment folder (no experiment.json) "
+            "nor a run folder (no manifest.json)"
+        )
+    if kind == "run":
+        run = _read_run(directory, None, directory.name)
+        groups = (Group(run.label, run.preset, run.episodes, (run,)),)
+        return Results(directory, "run", directory.name, "", groups, ())
+
+    try:
+        with open(directory / "experiment.json", encoding="utf-8") as fh:
+            spec = json.load(fh)
+        listed = list(spec["runs"])
+    except (ValueError, KeyError, TypeError) as err:
+        raise ResultsFolderError(
+            f"{directory / 'experiment.json'}: not a readable experiment file ({err})"
+        ) from None
+    runs: list[Run] = []
+    missing: list[str] = []
+    for entry in listed:
+        run_dir = directory / "runs" / str(entry["run_id"])
+        if not (run_dir / "manifest.json").is_file():
+            missing.append(str(entry["run_id"]))
+            continue
+        runs.append(_read_run(run_dir, entry, str(entry["run_id"])))
+    if not runs:
+        raise ResultsFolderError(
+            f"{directory}: no finished run yet ({len(listed)} listed in experiment.json)"
+        )
+    by_key: dict[tuple[str, str, int], list[Run]] = {}
+    for run in runs:
+        by_key.setdefault((run.label, run.preset, run.episodes), []).append(run)
+    groups = tuple(
+        Group(label, preset, episodes, tuple(sorted(members, key=lambda r: r.seed)))
+        for (label, preset, episodes), members in by_key.items()
+    )
+    return Results(
+        directory,
+        "experiment",
+        str(spec.get("name", directory.name)),
+        str(spec.get("description", "")),
+        groups,
+        tuple(missing),
+    )
+
+
+def _read_run(run_dir: Path, entry: dict[str, Any] | None, run_id: str) -> Run:
+    try:
+        manifest = read_manifest(run_dir)
+        evaluations = read_evaluations(run_dir)
+        tips = read_tip_cells(run_dir)
+        config = manifest["config"]
+        learner = str(config["learner"]["learner"])
+        episodes = int(config["learner"]["episodes"])
+        seed = int(manifest["seed"])
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ResultsFolderError(f"{run_dir}: not a readable run folder ({err})") from None
+    meta = manifest.get("experiment") or {}
+    entry = entry or {}
+    label = str(meta.get("label") or entry.get("label") or DISPLAY_NAMES.get(learner, learner))
+    preset = str(meta.get("preset") or entry.get("preset") or config.get("preset", "paper"))
+    return Run(run_id, run_dir, manifest, evaluations, tips, label, preset, learner, episodes, seed)
+
+
+# --------------------------------------------------------------------------- aggregation
+
+
+@dataclass(frozen=True)
+class Series:
+    """Mean over seeds at each evaluation point, with its bootstrap band."""
+
+    episodes: np.ndarray  # (k,) int64, ascending
+    mean: np.ndarray  # (k,) float64
+    low: np.ndarray  # (k,) float64; == mean where there is no band
+    high: np.ndarray  # (k,) float64
+    n: np.ndarray  # (k,) int64, seeds with a value at the point
+
+    @property
+    def has_band(self) -> bool:
+        return bool(np.any(self.high > self.low))
+
+
+def mean_and_band(values: dict[int, list[float]]) -> Series:
+    """The mean and the 95 % bootstrap band of the mean at each episode of ``values``.
+
+    ``values`` maps an evaluation episode to one value per seed. Points with fewer than two
+    values, or all equal, get no band (low = high = mean); the others are bootstrapped together,
+    those with the same number of seeds in one vectorized call, with a fresh
+    ``np.random.default_rng(0)``.
+    """
+    episodes = np.array(sorted(values), dtype=np.int64)
+    rows = [np.asarray(values[int(e)], dtype=np.float64) for e in episodes]
+    mean = np.array([r.mean() for r in rows], dtype=np.float64)
+    n = np.array([r.size for r in rows], dtype=np.int64)
+    low, high = mean.copy(), mean.copy()
+    varied = [i for i, r in enumerate(rows) if r.size >= 2 and np.ptp(r) > 0]
+    if varied:
+        from scipy import stats
+
+        rng = np.random.default_rng(0)
+        for size in sorted({rows[i].size for i in varied}):
+            idx = [i for i in varied if rows[i].size == size]
+            data = np.stack([rows[i] for i in idx])  # (points, seeds)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                ci = stats.bootstrap(
+                    (data,),
+                    np.mean,
+                    axis=-1,
+                    vectorized=True,
+                    n_resamples=BOOTSTRAP_RESAMPLES,
+                    batch=max(1, min(BOOTSTRAP_RESAMPLES, 2_000_000 // (data.size or 1))),
+                    confidence_level=CONFIDENCE,
+                    method="percentile",
+                    rng=rng,
+                ).confidence_interval
+            low[idx] = np.minimum(np.asarray(ci.low, dtype=np.float64), mean[idx])
+            high[idx] = np.maximum(np.asarray(ci.high, dtype=np.float64), mean[idx])
+    return Series(episodes, mean, low, high, n)
+
+
+def run_returns(run: Run, policy: str) -> dict[int, float]:
+    """A run's greedy discounted return per evaluation episode (the mean when several)."""
+    acc: dict[int, list[float]] = {}
+    for row in run.evaluations:
+        if row["policy"] == policy:
+            acc.setdefault(row["episode"], []).append(row["return"])
+    return {e: float(np.mean(v)) for e, v in acc.items()}
+
+
+def return_series(group: Group, policy: str, bins: int | None = None, log: bool = False) -> Series:
+    """Mean greedy return of ``policy`` over the group's seeds, per evaluation episode (or per
+    bin of evaluation episodes, see :func:`aggregate`)."""
+    return aggregate([run_returns(run, policy) for run in group.runs], bins, log)
+
+
+def tip_cells_series(group: Group, bins: int | None = None, log: bool = False) -> Series:
+    """Mean tip cells over the group's seeds, per evaluation episode (or per bin)."""
+    per_run = [{e: float(c) for e, c in run.tip_cells} for run in group.runs]
+    return aggregate(per_run, bins, log)
+
+
+def aggregate(
+    per_run: list[dict[int, float]], bins: int | None = None, log: bool = False
+) -> Series:
+    """:func:`mean_and_band` over runs of their values per evaluation episode.
+
+    With ``bins`` and more distinct episodes than that, each run's values are first averaged
+    within ``bins`` equal-width bins of episodes (log-spaced when ``log``); a bin sits at the
+    rounded mean episode of the evaluation points in it (the same for every run).
+    """
+    episodes = np.array(sorted(set().union(*per_run)) if per_run else [], dtype=np.int64)
+    if not bins or episodes.size <= bins:
+        values: dict[int, list[float]] = {}
+        for run in per_run:
+            for e, v in run.items():
+                values.setdefault(int(e), []).append(v)
+        return mean_and_band(values)
+    lo, hi = float(episodes[0]), float(episodes[-1])
+    edges = np.geomspace(lo, hi, bins + 1) if log and lo > 0 else np.linspace(lo, hi, bins + 1)
+    which = np.clip(np.searchsorted(edges, episodes, side="right") - 1, 0, bins - 1)
+    centre = {int(b): int(round(float(np.mean(episodes[which == b])))) for b in np.unique(which)}
+    bin_of = {int(e): centre[int(b)] for e, b in zip(episodes, which, strict=True)}
+    binned: dict[int, list[float]] = {}
+    for run in per_run:
+        acc: dict[int, list[float]] = {}
+        for e, v in run.items():
+            acc.setdefault(bin_of[int(e)], []).append(v)
+        for x, vs in acc.items():
+            binned.setdefault(x, []).append(float(np.mean(vs)))
+    return mean_and_band(binned)
+
+
+# --------------------------------------------------------------------------- styles
+
+
+def label_colours(results: Results) -> dict[str, str]:
+    """One colour per label. The first label (in the experiment's order) of each of the paper's
+    learners gets that learner's fixed colour (:data:`LEARNER_COLOURS`), so a learner looks the
+    same in exp1 and exp2; any further label gets the next of :data:`EXTRA_COLOURS`."""
+    out: dict[str, str] = {}
+    learners_done: set[str] = set()
+    extra = 0
+    for group in results.groups:
+        if group.label in out:
+            continue
+        if group.learner in LEARNER_COLOURS and group.learner not in learners_done:
+            out[group.label] = LEARNER_COLOURS[group.learner]
+            learners_done.add(group.learner)
+        else:
+            out[group.label] = EXTRA_COLOURS[extra % len(EXTRA_COLOURS)]
+            extra += 1
+    return out
+
+
+def preset_markers(results: Results) -> dict[str, str]:
+    extra = iter(EXTRA_MARKERS * 4)
+    return {p: PRESET_MARKERS.get(p) or next(extra) for p in results.presets}
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def figure_paths(directory: Path | str) -> list[Path]:
+    """The figure files :func:`make_figures` writes for ``directory``."""
+    out = Path(directory) / FIGURES_DIR
+    return [out / f"{name}.{ext}" for name in FIGURE_NAMES for ext in FIGURE_FORMATS]
+
+
+def make_figures(directory: Path | str) -> list[Path]:
+    """Draw the return and tip-cell figures of a results folder into ``DIR/figures/``.
+
+    Returns the paths written (see :func:`figure_paths`). Raises :class:`ResultsFolderError`
+    before writing anything when the folder is not a results folder.
+    """
+    results = load_results(directory)
+    out = Path(directory) / FIGURES_DIR
+    out.mkdir(exist_ok=True)
+    written: list[Path] = []
+    for name in FIGURE_NAMES:
+        fig = draw_figure(results, name)
+        for ext in FIGURE_FORMATS:
+            written.append(save_figure(fig, out / f"{name}.{ext}"))
+    return written
+
+
+def draw_figure(results: Results, name: str) -> Any:
+    """The ``return`` or ``tip_cells`` figure of ``results`` (a matplotlib Figure)."""
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+    from matplotlib.ticker import FuncFormatter
+
+    panels = results.episode_counts
+    colours, markers = label_colours(results), preset_markers(results)
+    fig = Figure(figsize=(1.0 + 5.2 * len(panels), 4.8), layout="constrained")
+    axes = fig.subplots(1, len(panels), sharey=True, squeeze=False)[0]
+    used_policies: dict[str, None] = {}
+    for ax, n_e in zip(axes, panels, strict=True):
+        lines = 0
+        here = [g for g in results.groups if g.episodes == n_e]
+        points = sorted(
+            {e for g in here for r in g.runs for e, _ in r.tip_cells}
+            | {row["episode"] for g in here for r in g.runs for row in r.evaluations}
+        )
+        log = bool(points) and points[-1] / max(points[0], 1) > LOG_X_RATIO
+        bins = RETURN_BINS if name == "return" and len(points) > RETURN_BINS else None
+        for group in here:
+            if name == "return":
+                items = [(p, return_series(group, p, bins, log)) for p in group.policies]
+            else:
+                items = [(None, tip_cells_series(group))]
+            for policy, series in items:
+                size = series.episodes.size
+                if size == 0:
+                    continue
+                colour = colours[group.label]
+                if policy is not None:
+                    used_policies.setdefault(policy, None)
+                # markers on every step-th point (a tenth of the line on a log axis), staggered
+                # per line, so that lines lying on top of each other still show each one's markers
+                step = 1 if size < 8 else max(2, size // 10)
+                markevery: Any = (lines % step, step)
+                if log and size >= 8:
+                    markevery = _log_marks(series.episodes, lines)
+                ax.plot(
+                    series.episodes,
+                    series.mean,
+                    color=colour,
+                    linestyle=POLICY_STYLES.get(policy or "", "-"),
+                    linewidth=1.6,
+                    marker=markers[group.preset],
+                    markersize=4.5,
+                    markevery=markevery,
+                    zorder=3,
+                )
+                if series.has_band:
+                    ax.fill_between(
+                        series.episodes,
+                        series.low,
+                        series.high,
+                        color=colour,
+                        alpha=0.15,
+                        linewidth=0,
+                        zorder=2,
+                    )
+                lines += 1
+        figure_no = PAPER_FIGURES.get((name, n_e))
+        title = f"n_e = {n_e:,}" + (f"  (cf. paper Fig. {figure_no})" if figure_no else "")
+        ax.set_title(title, fontsize=11)
+        xlabel = "training episodes"
+        if bins:
+            xlabel += f"\n({len(points):,} evaluations, averaged in {bins} {'log-spaced ' if log else ''}bins)"
+        ax.set_xlabel(xlabel)
+        ax.grid(True, alpha=0.3, linewidth=0.6)
+        if log:
+            ax.set_xscale("log")
+        else:
+            ax.xaxis.set_major_formatter(FuncFormatter(_thousands))
+        if name == "return":
+            ax.axhline(0.0, color="0.35", linewidth=0.8, linestyle=":", zorder=1)
+        if not lines:
+            ax.text(
+                0.5,
+                0.5,
+                "no evaluations",
+                transform=ax.transAxes,
+                ha="center",
+                va="center",
+                color="0.4",
+            )
+    axes[0].set_ylabel(
+        "greedy discounted return" if name == "return" else "tip cells (distinct, in training)"
+    )
+    what = "Greedy discounted return" if name == "return" else "Tip cells"
+    seeds = sorted({len(g.runs) for g in results.groups})
+    if len(seeds) == 1:
+        seed_text = f"{seeds[0]} seed" + ("s" if seeds[0] > 1 else "")
+    else:
+        seed_text = f"{seeds[0]}–{seeds[-1]} seeds per line"
+    fig.suptitle(
+        f"{what} — {results.name}: mean over {seed_text}, 95 % bootstrap band", fontsize=12
+    )
+    _legend(fig, Line2D, colours, markers, list(used_policies))
+    return fig
+
+
+def _log_marks(episodes: np.ndarray, line: int, marks: int = 10) -> list[int]:
+    """Indices of about ``marks`` points evenly spaced on a log axis, shifted per line."""
+    logs = np.log(episodes.astype(np.float64))
+    step = (logs[-1] - logs[0]) / marks
+    targets = logs[0] + step * (np.arange(marks + 1) + (line % 5) / 5.0)
+    idx = np.abs(logs[None, :] - targets[targets <= logs[-1] + 1e-9][:, None]).argmin(axis=1)
+    return sorted({int(i) for i in idx})
+
+
+def _legend(
+    fig: Any,
+    line2d: Any,
+    colours: dict[str, str],
+    markers: dict[str, str],
+    policies: list[str],
+) -> None:
+    """One legend below the panels in sections: colour = learner, line style = policy (when
+    policies differ in style), marker = preset (when there are several)."""
+    blank = line2d([], [], linestyle="none", marker="none")
+    sections: list[list[tuple[Any, str]]] = []
+    learners = [(line2d([], [], color=c, linewidth=2.2), label) for label, c in colours.items()]
+    by_style: dict[str, list[str]] = {}
+    for p in policies:
+        by_style.setdefault(POLICY_STYLES.get(p, "-"), []).append(POLICY_NAMES.get(p, p))
+    policy_items = (
+        [
+            (line2d([], [], color="0.25", linestyle=style), " or ".join(names) + " policy")
+            for style, names in by_style.items()
+        ]
+        if len(by_style) > 1
+        else []
+    )
+    preset_items = (
+        [
+            (line2d([], [], color="0.25", linestyle="none", marker=m, markersize=5), f"preset {p}")
+            for p, m in markers.items()
+        ]
+        if len(markers) > 1
+        else []
+    )
+    rows = max(len(policy_items), len(preset_items), min(len(learners), 4), 1)
+    for i in range(0, len(learners), rows):
+        sections.append(learners[i : i + rows])
+    for items in (policy_items, preset_items):
+        if items:
+            sections.append(items)
+    handles, labels = [], []
+    for column in sections:
+        column = column + [(blank, "")] * (rows - len(column))
+        handles += [h for h, _ in column]
+        labels += [t for _, t in column]
+    fig.legend(
+        handles,
+        labels,
+        loc="outside lower center",
+        ncol=len(sections),
+        fontsize=9,
+        frameon=False,
+        handlelength=2.6,
+        columnspacing=1.6,
+    )
+
+
+def _thousands(value: float, _pos: int) -> str:
+    return f"{value:,.0f}"
+
+
+def save_figure(fig: Any, path: Path) -> Path:
+    """Save ``fig`` to ``path`` (format from the extension) atomically and reproducibly."""
+    import matplotlib
+
+    path = Path(path)
+    fmt = path.suffix.lstrip(".").lower()
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    metadata: dict[str, Any] = {"Date": None} if fmt == "svg" else {}
+    try:
+        with matplotlib.rc_context({"svg.hashsalt": SVG_HASHSALT}):
+            fig.savefig(tmp, format=fmt, dpi=130, metadata=metadata)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def iter_figure_links(directory: Path | str) -> Iterable[tuple[str, str]]:
+    """(name, relative PNG path) of the figures that exist in ``directory``."""
+    for name in FIGURE_NAMES:
+        rel = f"{FIGURES_DIR}/{name}.png"
+        if (Path(directory) / rel).is_file():
+            yield name, rel
