@@ -86,25 +86,23 @@ class RRParams(NamedTuple):
     model_slots: int
 
 
-class RRArrays(NamedTuple):
-    """The learner's arrays. The kernel receives them one by one (numba reference-counts every
-    array of a tuple at each call, which would cost more than a move)."""
-
-    keys: np.ndarray  # (owners, slots) int64 hash index
-    rowmap: np.ndarray  # (owners, slots) int64
-    size: np.ndarray  # (owners,) int64 rows used
-    q: np.ndarray  # (owners, rows, 5) float64
-    flags: np.ndarray  # (owners, rows) int64: obstacle flags of the row's robot in the row's state
-    model_next: np.ndarray  # (owners, rows, 5, K) int64 next-state codes (−1 empty, UTS_CODE)
-    model_count: np.ndarray  # (owners, rows, 5, K) int64
-    model_reward: np.ndarray  # (owners, rows, 5, K) float64
-    veto_fails: np.ndarray  # (N, keys, 5) int32 (see drrql.vetoes)
-    veto_tries: np.ndarray  # (N, keys, 5) int32
-    trace_pair: np.ndarray  # (owners, max_traces) int64: row · 5 + action
-    trace_e: np.ndarray  # (owners, max_traces) float64
-    trace_len: np.ndarray  # (owners,) int64
-    tip_seen: np.ndarray  # (2w+1, 2h+1) bool: tip cells met in non-violating states
-    counters: np.ndarray  # (N_COUNTERS,) int64
+# The learner's arrays, passed to the kernels one by one (numba reference-counts every array of a
+# tuple at each call, which would cost more than a move):
+#   keys: (owners, slots) int64 hash index
+#   rowmap: (owners, slots) int64
+#   size: (owners,) int64 rows used
+#   q: (owners, rows, 5) float64
+#   flags: (owners, rows) int8: obstacle flags of the row's robot in the row's state
+#   model_next: (owners, rows, 5, K) int64 next-state codes (−1 empty, UTS_CODE)
+#   model_count: (owners, rows, 5, K) int32
+#   model_reward: (owners, rows, 5, K) float32
+#   veto_fails: (N, keys, 5) int32 (see drrql.vetoes)
+#   veto_tries: (N, keys, 5) int32
+#   trace_pair: (owners, max_traces) int64: row · 5 + action
+#   trace_e: (owners, max_traces) float64
+#   trace_len: (owners,) int64
+#   tip_seen: (2w+1, 2h+1) bool: tip cells met in non-violating states
+#   counters: (N_COUNTERS,) int64
 
 
 @njit(cache=True, inline="always")
@@ -466,10 +464,10 @@ class RoundRobinLearner:
             owners,
             {
                 "q": ((N_ACTIONS,), "float64", 0.0),
-                "flags": ((), "int64", 0),
+                "flags": ((), "int8", 0),
                 "model_next": ((N_ACTIONS, k), "int64", -1),
-                "model_count": ((N_ACTIONS, k), "int64", 0),
-                "model_reward": ((N_ACTIONS, k), "float64", 0.0),
+                "model_count": ((N_ACTIONS, k), "int32", 0),
+                "model_reward": ((N_ACTIONS, k), "float32", 0.0),
             },
             rows=rows,
         )
