@@ -12,6 +12,7 @@ from drrql.config import LearnerConfig, RunConfig
 from drrql.constants import NONE
 from drrql.explore import epsilon_greedy, greedy, softmax
 from drrql.learners.round_robin import RoundRobinLearner
+from drrql.search import fewest_round_robin_moves
 from drrql.vetoes import bounds_key, collision_key, stretch_key
 
 # Two robots in a line; everybody always goes up (ε = 0, greedy, ties to the lowest action = up):
@@ -157,9 +158,10 @@ def test_communication_free_greedy_policy_is_optimal(task):
     cfg = LearnerConfig(learner="drrql-msav", episodes=3000, alpha=0.2, tau0=2.0)
     agent = RoundRobinLearner(task, cfg)
     agent.train(0, cfg.episodes, np.random.default_rng(2))
-    ret, outcome, _ = agent.evaluate("round_robin", 30, np.random.default_rng(0))
+    ret, outcome, moves = agent.evaluate("round_robin", 30, np.random.default_rng(0))
     assert outcome == 1  # goal
     assert ret == pytest.approx(v_star)
+    assert moves == fewest_round_robin_moves(task).length  # the breadth-first optimum
 
 
 def test_centralized_equals_communicating_on_identical_draws():
