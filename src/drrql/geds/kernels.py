@@ -1,0 +1,726 @@
+"""Compiled kernels of the GEDS hose: energies, gradients, banded Hessians, solvers, integrators.
+
+Conventions (all arrays plain NumPy, float64 unless noted):
+
+* generalized coordinates are flat, ``x[2 i + d]`` = coordinate d (0: x, 1: y) of control point i;
+* a symmetric banded matrix A of order m and half-bandwidth kd is stored as ``band[r, k] =
+  A[r, r − k]``, k = 0 … kd (lower band);  with degree p, control point i couples with i ± p only,
+  so kd = 2 p + 1 in the interleaved coordinates;
+* ``fixed`` (m,) bool marks constrained coordinates: they are removed from every solve (their rows
+  and columns are replaced by the identity and their residuals by 0), i.e. held where they are.
+
+Quadrature tables (from :func:`drrql.geds.spline.gauss_tables`): at quadrature point q the non-zero
+basis functions are ``first[q] + j``, j = 0 … p, with values/derivatives ``b1[q, j]``, ``b2[q, j]``;
+``ws[q]`` is the rest arc-length weight (Gauss weight in u times |r'_0(u_q)|), ``a0[q] = |r'_0|``
+and ``k0[q]`` the rest curvature.
+
+Energy density per quadrature point, with v = r'(u), w = r''(u), n = |v|:
+
+* stretching ½ ES ws ε², ε = 1 − n / a0  ⇒  ∂/∂v = (ES ws / a0²) (n − a0) v/n;
+* bending ½ EI ws (κ − κ0)², κ = c / n³, c = v_x w_y − v_y w_x  ⇒  ∂/∂(v, w) = EI ws (κ − κ0) ∇κ,
+  ∇κ = n⁻³ ∇c − 3 c n⁻⁵ (v, 0), ∇c = (w_y, −w_x, −v_y, v_x).
+
+Their Hessians are exact, or (``psd=True``) with the terms that can be indefinite dropped: the
+transverse stretching term is clamped at compression and the bending Hessian is the Gauss–Newton
+EI ws ∇κ ∇κᵀ.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def internal_energy(x, first, b1, b2, ws, a0, k0, ES, EI, grad, band, want_hess, psd):
+    """Stretching + bending energy at x; adds its gradient into grad, its Hessian into band."""
+    nq, pp1 = b1.shape
+    energy = 0.0
+    g4 = np.zeros(4)
+    h4 = np.zeros((4, 4))
+    bl = np.zeros((2, pp1))
+    for q in range(nq):
+        f = first[q]
+        vx = vy = wx = wy = 0.0
+        for j in range(pp1):
+            i = f + j
+            vx += b1[q, j] * x[2 * i]
+            vy += b1[q, j] * x[2 * i + 1]
+            wx += b2[q, j] * x[2 * i]
+            wy += b2[q, j] * x[2 * i + 1]
+            bl[0, j] = b1[q, j]
+            bl[1, j] = b2[q, j]
+        n2 = vx * vx + vy * vy
+        n = np.sqrt(n2)
+        a = a0[q]
+        # stretching
+        eps = 1.0 - n / a
+        energy += 0.5 * ES * ws[q] * eps * eps
+        cs = ES * ws[q] / (a * a)
+        ux, uy = vx / n, vy / n
+        g4[0] = cs * (n - a) * ux
+        g4[1] = cs * (n - a) * uy
+        g4[2] = 0.0
+        g4[3] = 0.0
+        # bending
+        c = vx * wy - vy * wx
+        n3 = n2 * n
+        n5 = n3 * n2
+        kap = c / n3
+        dk = kap - k0[q]
+        energy += 0.5 * EI * ws[q] * dk * dk
+        gk0 = wy / n3 - 3.0 * c * vx / n5
+        gk1 = -wx / n3 - 3.0 * c * vy / n5
+        gk2 = -vy / n3
+        gk3 = vx / n3
+        cb = EI * ws[q]
+        g4[0] += cb * dk * gk0
+        g4[1] += cb * dk * gk1
+        g4[2] += cb * dk * gk2
+        g4[3] += cb * dk * gk3
+        for j in range(pp1):
+            i = f + j
+            grad[2 * i] += b1[q, j] * g4[0] + b2[q, j] * g4[2]
+            grad[2 * i + 1] += b1[q, j] * g4[1] + b2[q, j] * g4[3]
+        if not want_hess:
+            continue
+        # stretching Hessian (v block)
+        t = (n - a) / n
+        if psd and t < 0.0:
+            t = 0.0
+        h4[:, :] = 0.0
+        h4[0, 0] = cs * (ux * ux + t * (1.0 - ux * ux))
+        h4[0, 1] = cs * (ux * uy - t * ux * uy)
+        h4[1, 0] = h4[0, 1]
+        h4[1, 1] = cs * (uy * uy + t * (1.0 - uy * uy))
+        gk = (gk0, gk1, gk2, gk3)
+        for r in range(4):
+            for s in range(4):
+                h4[r, s] += cb * gk[r] * gk[s]
+        if not psd:
+            # cb * dk * Hess(kappa)
+            n7 = n5 * n2
+            dc = (wy, -wx, -vy, vx)
+            dm = (-3.0 * vx / n5, -3.0 * vy / n5, 0.0, 0.0)  # grad of n^-3
+            e = cb * dk
+            for r in range(4):
+                for s in range(4):
+                    h4[r, s] += e * (dc[r] * dm[s] + dm[r] * dc[s])
+            h4[0, 3] += e / n3
+            h4[3, 0] += e / n3
+            h4[1, 2] -= e / n3
+            h4[2, 1] -= e / n3
+            h4[0, 0] += e * c * (-3.0 / n5 + 15.0 * vx * vx / n7)
+            h4[1, 1] += e * c * (-3.0 / n5 + 15.0 * vy * vy / n7)
+            h4[0, 1] += e * c * 15.0 * vx * vy / n7
+            h4[1, 0] += e * c * 15.0 * vx * vy / n7
+        # assemble: H[(a,d),(b,e)] = sum_{s,t} bl[s,a] bl[t,b] h4[2s+d, 2t+e]
+        for ja in range(pp1):
+            for d in range(2):
+                r = 2 * (f + ja) + d
+                for jb in range(ja + 1):
+                    for e2 in range(2):
+                        col = 2 * (f + jb) + e2
+                        if col > r:
+                            continue
+                        val = 0.0
+                        for s in range(2):
+                            for t2 in range(2):
+                                val += bl[s, ja] * bl[t2, jb] * h4[2 * s + d, 2 * t2 + e2]
+                        band[r, r - col] += val
+    return energy
+
+
+@njit(cache=True)
+def spring_energy(x, att_first, att_b0, centres, k, fmax, grad, band, want_hess):
+    """Saturated springs (Huber potential) pulling attachment points toward ``centres``.
+
+    Point p_r = Σ_j att_b0[r, j] x_{att_first[r] + j}; with d = |p_r − centre_r| and d0 = fmax/k the
+    energy is ½ k d² for d ≤ d0 and fmax (d − d0/2) beyond: the force is −k (p − centre), its norm
+    capped at fmax. ``k`` and ``fmax`` are per attachment.
+    """
+    nr, pp1 = att_b0.shape
+    energy = 0.0
+    for r in range(nr):
+        f = att_first[r]
+        px = py = 0.0
+        for j in range(pp1):
+            px += att_b0[r, j] * x[2 * (f + j)]
+            py += att_b0[r, j] * x[2 * (f + j) + 1]
+        dx = px - centres[r, 0]
+        dy = py - centres[r, 1]
+        d = np.sqrt(dx * dx + dy * dy)
+        d0 = fmax[r] / k[r]
+        if d <= d0:
+            energy += 0.5 * k[r] * d * d
+            gx, gy = k[r] * dx, k[r] * dy
+            hxx, hxy, hyy = k[r], 0.0, k[r]
+        else:
+            energy += fmax[r] * (d - 0.5 * d0)
+            ux, uy = dx / d, dy / d
+            gx, gy = fmax[r] * ux, fmax[r] * uy
+            s = fmax[r] / d
+            hxx, hxy, hyy = s * (1.0 - ux * ux), -s * ux * uy, s * (1.0 - uy * uy)
+        for j in range(pp1):
+            i = f + j
+            grad[2 * i] += att_b0[r, j] * gx
+            grad[2 * i + 1] += att_b0[r, j] * gy
+        if not want_hess:
+            continue
+        for ja in range(pp1):
+            for jb in range(ja + 1):
+                bb = att_b0[r, ja] * att_b0[r, jb]
+                ra, rb = 2 * (f + ja), 2 * (f + jb)
+                band[ra, ra - rb] += bb * hxx
+                band[ra + 1, ra + 1 - rb - 1] += bb * hyy
+                band[ra + 1, ra + 1 - rb] += bb * hxy
+                if ja != jb:
+                    band[ra, ra - rb - 1] += bb * hxy
+    return energy
+
+
+@njit(cache=True)
+def band_matvec(band, x, out):
+    """out = A x for the symmetric banded A."""
+    m, kdp1 = band.shape
+    out[:] = 0.0
+    for r in range(m):
+        out[r] += band[r, 0] * x[r]
+        for k in range(1, kdp1):
+            c = r - k
+            if c < 0:
+                break
+            out[r] += band[r, k] * x[c]
+            out[c] += band[r, k] * x[r]
+
+
+@njit(cache=True)
+def apply_fixed(band, rhs, fixed):
+    """Replace the rows and columns of fixed coordinates by the identity and their rhs by 0."""
+    m, kdp1 = band.shape
+    for r in range(m):
+        if not fixed[r]:
+            continue
+        rhs[r] = 0.0
+        band[r, :] = 0.0
+        band[r, 0] = 1.0
+        for k in range(1, kdp1):
+            if r + k < m:
+                band[r + k, k] = 0.0
+
+
+@njit(cache=True)
+def band_cholesky(band):
+    """In-place banded Cholesky A = L Lᵀ (L in the same storage); False if A is not SPD."""
+    m, kdp1 = band.shape
+    kd = kdp1 - 1
+    for j in range(m):
+        s = band[j, 0]
+        for k in range(max(0, j - kd), j):
+            s -= band[j, j - k] ** 2
+        if s <= 0.0:
+            return False
+        ljj = np.sqrt(s)
+        band[j, 0] = ljj
+        for i in range(j + 1, min(m, j + kd + 1)):
+            s = band[i, i - j]
+            for k in range(max(0, i - kd), j):
+                s -= band[i, i - k] * band[j, j - k]
+            band[i, i - j] = s / ljj
+    return True
+
+
+@njit(cache=True)
+def band_solve(chol, b):
+    """Solve L Lᵀ x = b in place (b becomes x), L from :func:`band_cholesky`."""
+    m, kdp1 = chol.shape
+    kd = kdp1 - 1
+    for i in range(m):
+        s = b[i]
+        for k in range(max(0, i - kd), i):
+            s -= chol[i, i - k] * b[k]
+        b[i] = s / chol[i, 0]
+    for i in range(m - 1, -1, -1):
+        s = b[i]
+        for r in range(i + 1, min(m, i + kd + 1)):
+            s -= chol[r, r - i] * b[r]
+        b[i] = s / chol[i, 0]
+
+
+@njit(cache=True)
+def potential(
+    x,
+    first,
+    b1,
+    b2,
+    ws,
+    a0,
+    k0,
+    ES,
+    EI,
+    f_ext,
+    att_first,
+    att_b0,
+    centres,
+    k,
+    fmax,
+    grad,
+    band,
+    want_hess,
+    psd,
+):
+    """Total potential Π = internal + springs − f_ext·x; gradient into grad, Hessian into band."""
+    grad[:] = 0.0
+    if want_hess:
+        band[:, :] = 0.0
+    e = internal_energy(x, first, b1, b2, ws, a0, k0, ES, EI, grad, band, want_hess, psd)
+    e += spring_energy(x, att_first, att_b0, centres, k, fmax, grad, band, want_hess)
+    for r in range(x.shape[0]):
+        e -= f_ext[r] * x[r]
+        grad[r] -= f_ext[r]
+    return e
+
+
+@njit(cache=True)
+def implicit_euler(
+    x,
+    v,
+    n_steps,
+    dt,
+    mband,
+    alpha,
+    beta,
+    first,
+    b1,
+    b2,
+    ws,
+    a0,
+    k0,
+    ES,
+    EI,
+    f_ext,
+    fixed,
+    att_first,
+    att_b0,
+    targets,
+    k,
+    c,
+    fmax,
+    tol,
+    max_iter,
+):
+    """``n_steps`` backward-Euler steps in place; returns the total number of Newton iterations.
+
+        Each step solves, for x⁺ (v⁺ = (x⁺ − x)/dt),
+        M (x⁺ − x − dt v)/dt² + C (x⁺ − x)/dt + ∇Π(x⁺) = 0, C = α M + β K(x),
+        by Newton iterations with the exact Hessian (the PSD one where the Newton matrix is not
+    positive definite) and backtracking on the incremental potential
+    Φ(x⁺) = ½ |x⁺ − x − dt v|²_M / dt² + ½ (x⁺ − x)ᵀ C (x⁺ − x) / dt + Π(x⁺), until the
+        largest update is below ``tol`` (metres) or ``max_iter``. Robot r's bounded spring-damper force
+        F = sat(−k (p − target) − c ṗ, fmax), with ṗ = (p⁺ − p)/dt, is exactly a saturated spring of
+        stiffness k + c/dt toward (k target + (c/dt) p)/(k + c/dt): the damper is implicit too.
+    """
+    m = x.shape[0]
+    nr, pp1 = att_b0.shape
+    kdp1 = mband.shape[1]
+    grad = np.zeros(m)
+    band = np.zeros((m, kdp1))
+    kn = np.zeros((m, kdp1))
+    a_const = np.zeros((m, kdp1))
+    rhs = np.zeros(m)
+    mv = np.zeros(m)
+    tmp = np.zeros(m)
+    xn = np.zeros(m)
+    kk = np.zeros(nr)
+    centres = np.zeros((nr, 2))
+    scratch_g = np.zeros(m)
+    xt = np.zeros(m)
+    bt = np.zeros((1, 1))
+    total_it = 0
+    for _ in range(n_steps):
+        xn[:] = x
+        # damping matrix pieces
+        if beta > 0.0:
+            potential(
+                x,
+                first,
+                b1,
+                b2,
+                ws,
+                a0,
+                k0,
+                ES,
+                EI,
+                f_ext,
+                att_first,
+                att_b0,
+                targets,
+                k,
+                fmax,
+                scratch_g,
+                kn,
+                True,
+                True,
+            )
+        a_const[:, :] = (1.0 / (dt * dt) + alpha / dt) * mband + (beta / dt) * kn
+        band_matvec(mband, v, mv)  # M v
+        for r in range(nr):
+            f = att_first[r]
+            px = py = 0.0
+            for j in range(pp1):
+                px += att_b0[r, j] * x[2 * (f + j)]
+                py += att_b0[r, j] * x[2 * (f + j) + 1]
+            kk[r] = k[r] + c[r] / dt
+            centres[r, 0] = (k[r] * targets[r, 0] + c[r] / dt * px) / kk[r]
+            centres[r, 1] = (k[r] * targets[r, 1] + c[r] / dt * py) / kk[r]
+        for r in range(m):
+            if not fixed[r]:
+                x[r] = xn[r] + dt * v[r]
+        for _it in range(max_iter):
+            total_it += 1
+            for attempt in range(2):
+                psd = attempt == 1
+                e = potential(
+                    x,
+                    first,
+                    b1,
+                    b2,
+                    ws,
+                    a0,
+                    k0,
+                    ES,
+                    EI,
+                    f_ext,
+                    att_first,
+                    att_b0,
+                    centres,
+                    kk,
+                    fmax,
+                    grad,
+                    band,
+                    True,
+                    psd,
+                )
+                for r in range(m):
+                    tmp[r] = x[r] - xn[r]
+                band_matvec(a_const, tmp, rhs)
+                phi = e
+                for r in range(m):
+                    phi += 0.5 * tmp[r] * rhs[r] - tmp[r] * mv[r] / dt
+                    rhs[r] = -(rhs[r] - mv[r] / dt + grad[r])
+                band += a_const
+                apply_fixed(band, rhs, fixed)
+                if band_cholesky(band):
+                    break
+                if psd:
+                    raise RuntimeError("implicit Euler: Newton matrix not positive definite")
+            for r in range(m):
+                grad[r] = -rhs[r]  # the residual, fixed coordinates zeroed
+            band_solve(band, rhs)
+            slope = 0.0
+            for r in range(m):
+                slope -= rhs[r] * grad[r]
+            # backtracking on the incremental potential Φ (its gradient is the residual)
+            t = 1.0
+            for _ls in range(30):
+                for r in range(m):
+                    xt[r] = x[r] + t * rhs[r]
+                    tmp[r] = xt[r] - xn[r]
+                et = potential(
+                    xt,
+                    first,
+                    b1,
+                    b2,
+                    ws,
+                    a0,
+                    k0,
+                    ES,
+                    EI,
+                    f_ext,
+                    att_first,
+                    att_b0,
+                    centres,
+                    kk,
+                    fmax,
+                    scratch_g,
+                    bt,
+                    False,
+                    False,
+                )
+                band_matvec(a_const, tmp, scratch_g)
+                for r in range(m):
+                    et += 0.5 * tmp[r] * scratch_g[r] - tmp[r] * mv[r] / dt
+                if et <= phi + 1e-4 * t * slope or t < 1e-6:
+                    break
+                t *= 0.5
+            step = 0.0
+            for r in range(m):
+                x[r] = xt[r]
+                step = max(step, abs(t * rhs[r]))
+            if step < tol:
+                break
+        for r in range(m):
+            v[r] = 0.0 if fixed[r] else (x[r] - xn[r]) / dt
+    return total_it
+
+
+@njit(cache=True)
+def verlet(
+    x,
+    v,
+    n_steps,
+    dt,
+    mchol,
+    first,
+    b1,
+    b2,
+    ws,
+    a0,
+    k0,
+    ES,
+    EI,
+    f_ext,
+    fixed,
+    att_first,
+    att_b0,
+    targets,
+    k,
+    fmax,
+):
+    """Velocity Verlet (symplectic for the constant mass matrix) without damping, in place.
+
+    ``mchol`` is the Cholesky factor of M with the fixed coordinates removed. Robots act only
+    through their (conservative) saturated springs; no damper.
+    """
+    m = x.shape[0]
+    grad = np.zeros(m)
+    band = np.zeros((1, 1))
+    acc = np.zeros(m)
+    potential(
+        x,
+        first,
+        b1,
+        b2,
+        ws,
+        a0,
+        k0,
+        ES,
+        EI,
+        f_ext,
+        att_first,
+        att_b0,
+        targets,
+        k,
+        fmax,
+        grad,
+        band,
+        False,
+        False,
+    )
+    for r in range(m):
+        acc[r] = 0.0 if fixed[r] else -grad[r]
+    band_solve(mchol, acc)
+    for _ in range(n_steps):
+        for r in range(m):
+            v[r] += 0.5 * dt * acc[r]
+            x[r] += dt * v[r]
+        potential(
+            x,
+            first,
+            b1,
+            b2,
+            ws,
+            a0,
+            k0,
+            ES,
+            EI,
+            f_ext,
+            att_first,
+            att_b0,
+            targets,
+            k,
+            fmax,
+            grad,
+            band,
+            False,
+            False,
+        )
+        for r in range(m):
+            acc[r] = 0.0 if fixed[r] else -grad[r]
+        band_solve(mchol, acc)
+        for r in range(m):
+            v[r] += 0.5 * dt * acc[r]
+
+
+@njit(cache=True)
+def static_solve(
+    x,
+    first,
+    b1,
+    b2,
+    ws,
+    a0,
+    k0,
+    ES,
+    EI,
+    f_ext,
+    fixed,
+    att_first,
+    att_b0,
+    targets,
+    k,
+    fmax,
+    tol,
+    max_iter,
+    max_step,
+):
+    """Minimize Π over the free coordinates by damped Newton, in place.
+
+        Each iteration tries the exact Hessian, falls back to the PSD one (and then to a shifted one)
+        when it is not positive definite, and backtracks until Π decreases (Armijo). Stops when the
+        largest free gradient entry is below ``tol`` (newtons), or when no step decreases Π any more
+    (the round-off floor, about 1e-9 of the largest force) or its steps fall below 1e-12 m. A Newton step moving any coordinate by
+    more than ``max_step`` (m) is scaled down to it (a simple trust region: full steps from far-off
+    guesses can land in spurious equilibria of a coarse spline). Returns (iterations, max |∇Π|).
+    """
+    m = x.shape[0]
+    kdp1 = 2 * b1.shape[1]
+    grad = np.zeros(m)
+    band = np.zeros((m, kdp1))
+    rhs = np.zeros(m)
+    xt = np.zeros(m)
+    gt = np.zeros(m)
+    bt = np.zeros((1, 1))
+    gnorm = 0.0
+    it = 0
+    for it in range(1, max_iter + 1):
+        e = potential(
+            x,
+            first,
+            b1,
+            b2,
+            ws,
+            a0,
+            k0,
+            ES,
+            EI,
+            f_ext,
+            att_first,
+            att_b0,
+            targets,
+            k,
+            fmax,
+            grad,
+            band,
+            True,
+            False,
+        )
+        gnorm = 0.0
+        for r in range(m):
+            if not fixed[r]:
+                gnorm = max(gnorm, abs(grad[r]))
+        if gnorm < tol:
+            return it - 1, gnorm
+        ok = False
+        for attempt in range(4):
+            if attempt == 1:
+                potential(
+                    x,
+                    first,
+                    b1,
+                    b2,
+                    ws,
+                    a0,
+                    k0,
+                    ES,
+                    EI,
+                    f_ext,
+                    att_first,
+                    att_b0,
+                    targets,
+                    k,
+                    fmax,
+                    gt,
+                    band,
+                    True,
+                    True,
+                )
+            if attempt >= 2:
+                dmax = 0.0
+                for r in range(m):
+                    dmax = max(dmax, band[r, 0])
+                shift = dmax * 10.0 ** (-10 + 3 * attempt)
+                potential(
+                    x,
+                    first,
+                    b1,
+                    b2,
+                    ws,
+                    a0,
+                    k0,
+                    ES,
+                    EI,
+                    f_ext,
+                    att_first,
+                    att_b0,
+                    targets,
+                    k,
+                    fmax,
+                    gt,
+                    band,
+                    True,
+                    True,
+                )
+                for r in range(m):
+                    band[r, 0] += shift
+            for r in range(m):
+                rhs[r] = -grad[r]
+            apply_fixed(band, rhs, fixed)
+            if band_cholesky(band):
+                band_solve(band, rhs)
+                slope = 0.0
+                for r in range(m):
+                    slope += rhs[r] * grad[r]
+                if slope < 0.0:
+                    ok = True
+                    break
+        if not ok:
+            break
+        big = 0.0
+        xmax = 0.0
+        for r in range(m):
+            big = max(big, abs(rhs[r]))
+            xmax = max(xmax, abs(x[r]))
+        t = 1.0 if big <= max_step else max_step / big
+        for _ls in range(40):
+            for r in range(m):
+                xt[r] = x[r] + t * rhs[r]
+            et = potential(
+                xt,
+                first,
+                b1,
+                b2,
+                ws,
+                a0,
+                k0,
+                ES,
+                EI,
+                f_ext,
+                att_first,
+                att_b0,
+                targets,
+                k,
+                fmax,
+                gt,
+                bt,
+                False,
+                False,
+            )
+            if et <= e + 1e-4 * t * slope:
+                break
+            t *= 0.5
+        if t < 1e-9 or t * big < 1e-12 * (1.0 + xmax):  # at the round-off floor
+            x[:] = xt
+            return it, gnorm
+        x[:] = xt
+    return it, gnorm
