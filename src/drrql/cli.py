@@ -467,9 +467,9 @@ def _add_sweep_options(p: Any) -> None:
     p.add_argument(
         "--checkpoint-every",
         type=_nonnegative_int,
-        default=5000,
+        default=None,
         metavar="K",
-        help="save each run's state every K episodes (0: never; default 5000)",
+        help="save each run's state every K episodes (0: never; default max(5000, n_e/20))",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar (one line per run)")
 

@@ -43,7 +43,15 @@ from .errors import ConfigError
 
 TOP_KEYS = {"name", "description", "seeds", "episodes", "presets", "overrides", "case"}
 CASE_KEYS = {"learner", "label", "presets", "episodes", "overrides"}
-DEFAULT_CHECKPOINT_EVERY = 5000
+#: Default checkpoint spacing: every max(5000, n_e / 20) episodes (at most ~20 saves per run).
+DEFAULT_CHECKPOINT_EVERY: int | None = None
+
+
+def checkpoint_spacing(checkpoint_every: int | None, episodes: int) -> int:
+    """Episodes between checkpoints: the given K, or the default for a run of ``episodes``."""
+    if checkpoint_every is None:
+        return max(5000, episodes // 20)
+    return checkpoint_every
 
 
 @dataclass(frozen=True)
@@ -198,7 +206,10 @@ def parse_experiment(data: dict[str, Any]) -> Experiment:
 
 
 def run_one(
-    spec: RunSpec, out_dir: str, experiment: str, checkpoint_every: int = DEFAULT_CHECKPOINT_EVERY
+    spec: RunSpec,
+    out_dir: str,
+    experiment: str,
+    checkpoint_every: int | None = DEFAULT_CHECKPOINT_EVERY,
 ) -> dict[str, Any]:
     """Run one spec into ``out_dir/runs/<run_id>`` (resuming its checkpoint); returns its summary."""
     from .protocol import train
@@ -217,7 +228,7 @@ def run_one(
         spec.seed,
         progress=False,
         checkpoint=checkpoint,
-        checkpoint_every=checkpoint_every,
+        checkpoint_every=checkpoint_spacing(checkpoint_every, spec.episodes),
     )
     extra = {
         "experiment": {
@@ -264,7 +275,7 @@ def run_experiment(
     backend: str = "local",
     workers: int | None = None,
     address: str | None = None,
-    checkpoint_every: int = DEFAULT_CHECKPOINT_EVERY,
+    checkpoint_every: int | None = DEFAULT_CHECKPOINT_EVERY,
     progress: bool | None = None,
     echo: Any = print,
 ) -> list[dict[str, Any]]:
