@@ -400,6 +400,15 @@ def add_train_command(subparsers: Any) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an existing non-empty --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
+        "--task",
+        choices=("grid", "geds"),
+        default="grid",
+        help="grid (line-segment hose, default) or geds (the GEDS spline hose, Python-driven)",
+    )
+    p.add_argument(
+        "--init-from", metavar="DIR", help="geds: start from a grid run folder's tables and vetoes"
+    )
+    p.add_argument(
         "overrides", nargs="*", metavar="FIELD=VALUE", help="set any task or learner field"
     )
     p.set_defaults(func=cmd_train)
@@ -417,6 +426,10 @@ def cmd_train(args: argparse.Namespace) -> int:
         check_out_dir(out, args.overwrite)
     except FileExistsError as err:
         raise CliError(str(err)) from None
+    if getattr(args, "task", "grid") == "geds":
+        return _cmd_train_geds(args, config, out)
+    if getattr(args, "init_from", None):
+        raise CliError("--init-from needs --task geds")
     t0 = time.perf_counter()
     result = train(config, args.seed, progress=None if not args.no_progress else False)
     write_run(out, result, time.perf_counter() - t0, overwrite=args.overwrite)
@@ -431,6 +444,39 @@ def cmd_train(args: argparse.Namespace) -> int:
         f"{result.local_moves:,} local moves in {result.train_seconds:.1f} s "
         f"(+{result.compile_seconds:.1f} s compile); {reached}; "
         f"tip cells {result.tip_cells[-1][1] if result.tip_cells else 0}"
+    )
+    return 0
+
+
+def _cmd_train_geds(args: argparse.Namespace, config: Any, out: Any) -> int:
+    """``drrql train --task geds``: learn on the GEDS hose (optionally from a grid run)."""
+    from pathlib import Path
+
+    from .geds.transfer import train_on_geds
+    from .results import write_run
+
+    if args.init_from and not (Path(args.init_from) / "tables.npz").is_file():
+        raise CliError(f"--init-from: {args.init_from} has no tables.npz (not a grid run folder)")
+    try:
+        result = train_on_geds(config, args.seed, init_from=args.init_from)
+    except ValueError as err:
+        raise CliError(str(err)) from None
+    extra = {
+        "task_model": "geds",
+        **{k: v for k, v in result.summary().items() if k != "evaluations"},
+    }
+    write_run(out, result, result.wall_seconds, overwrite=args.overwrite, extra=extra)
+    first = result.first_goal_episode
+    print(
+        f"wrote {out}: GEDS, seed {args.seed}, {config.learner.episodes} episodes"
+        + (f" from {args.init_from}" if args.init_from else " from scratch")
+        + f", {result.local_moves:,} local moves in {result.wall_seconds:.1f} s; greedy policy "
+        + (
+            f"first reached the goal at episode {first}"
+            if first is not None
+            else "never reached the goal"
+        )
+        + f"; relearned vetoes {result.relearned_vetoes}"
     )
     return 0
 

@@ -1,0 +1,95 @@
+"""The GEDS hose world: grid vocabulary, overstretch mapping, crossings, state codes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from drrql.constants import DOWN, NONE, OK, OUTCOME_NAMES, RIGHT, UP
+from drrql.geds.env import GedsHoseWorld, strain_threshold
+from drrql.geds.readout import CELL
+from drrql.task import HoseTask
+
+
+@pytest.fixture(scope="module")
+def paper_world():
+    return GedsHoseWorld(HoseTask())
+
+
+def test_none_move_is_ok(paper_world):
+    w = paper_world
+    w.reset()
+    outcome, bits, reward = w.local_move(0, NONE)
+    assert (outcome, bits, reward) == (OK, 0, 0.0)
+    assert np.array_equal(w.positions, w.task.start_positions)
+    assert w.piece_strain().max() < w.max_strain
+    rp = w.hose.robot_points() / CELL
+    assert np.abs(rp - w.task.start_positions).max() < 0.05  # robots hold their cells
+
+
+def test_threshold_mapping():
+    # L = 4: the shortest overstretched chord is sqrt(17); 0.7 of its mean strain 3.08 %
+    assert strain_threshold(HoseTask()) == pytest.approx(0.7 * (17**0.5 / 4 - 1))
+
+
+def test_minimal_grid_overstretch_is_overstretch_on_geds():
+    task = HoseTask(start=((4, 0), (8, 0)), goal=(-2, -2))
+    assert task.local_move(task.start_positions, 1, UP).outcome == "overstretch"  # chord √17
+    w = GedsHoseWorld(task)
+    outcome, bits, reward = w.local_move(1, UP)
+    assert OUTCOME_NAMES[outcome] == "overstretch"
+    assert reward == -1.0
+    assert w.piece_strain().max() > w.max_strain
+
+
+def test_taut_legal_pieces_are_not_overstretch():
+    # two pieces of chord exactly L with a 90° corner at robot 1: legal on the grid and on GEDS
+    task = HoseTask(start=((4, 0), (4, 3)), goal=(-2, -2))
+    w = GedsHoseWorld(task)
+    assert task.local_move(task.start_positions, 1, UP).outcome == "ok"
+    outcome, _, _ = w.local_move(1, UP)
+    assert OUTCOME_NAMES[outcome] == "ok"
+    assert w.piece_strain().max() < w.max_strain
+
+
+def test_robot_stepping_over_the_hose_is_a_crossing():
+    # piece 1 runs taut from the source to (3, 2); robot 2 at (1, 0) steps up over it
+    task = HoseTask(start=((3, 2), (1, 0)), goal=(-2, -2), max_segment=3.6056)
+    assert task.local_move(task.start_positions, 1, UP).outcome == "hose_crossing"
+    w = GedsHoseWorld(task)
+    assert OUTCOME_NAMES[w.local_move(1, UP)[0]] == "hose_crossing"
+    w.reset()
+    assert OUTCOME_NAMES[w.local_move(1, DOWN)[0]] == "ok"  # away from the hose
+    off = GedsHoseWorld(task.replace(check_crossing=False))
+    assert OUTCOME_NAMES[off.local_move(1, UP)[0]] == "ok"  # not checked, as on the grid
+
+
+def test_bounds_and_collision_come_from_the_cells():
+    task = HoseTask(half_width=4, start=((1, 0), (2, 0), (4, 0)), goal=(-2, -2))
+    w = GedsHoseWorld(task)
+    assert OUTCOME_NAMES[w.local_move(2, RIGHT)[0]] == "out_of_bounds"
+    w.reset()
+    assert OUTCOME_NAMES[w.local_move(0, RIGHT)[0]] == "collision"
+
+
+def test_states_encode_to_the_grid_codes(paper_world):
+    w, task = paper_world, paper_world.task
+    w.reset()
+    grid = task.start_positions
+    rng = np.random.default_rng(3)
+    checked = 0
+    for t in range(40):
+        robot, action = t % task.n_robots, int(rng.integers(5))
+        g = task.local_move(grid, robot, action)
+        outcome, bits, _ = w.local_move(robot, action)
+        assert np.array_equal(w.positions, g.positions)
+        if outcome != OK or g.outcome != "ok":
+            w.reset()
+            grid = task.start_positions
+            continue
+        grid = g.positions
+        assert w.code() == task.encode(grid)
+        assert w.flags(robot) == sum(b << d for d, b in enumerate(task.obstacle_flags(grid, robot)))
+        checked += 1
+    assert checked >= 10
+    assert w.shape(50).shape == (50, 2)
