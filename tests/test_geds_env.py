@@ -93,3 +93,17 @@ def test_states_encode_to_the_grid_codes(paper_world):
         checked += 1
     assert checked >= 10
     assert w.shape(50).shape == (50, 2)
+
+
+def test_geds_pettingzoo_env_passes_the_api_test():
+    """The GEDS hose behind PettingZoo's AEC API: the grid env's spaces and infos, GEDS moves."""
+    from pettingzoo.test import api_test
+
+    from drrql.geds.env import geds_env
+
+    env = geds_env()
+    api_test(env, num_cycles=8)
+    env.reset(seed=0)
+    env.step(4)  # robot 1 does none: ok on the grid and on the hose
+    assert env.infos["robot_2"]["outcome"] == "ok"
+    assert env.world.moves >= 1

@@ -298,6 +298,12 @@ class HoseAECEnv(_HoseShell, AECEnv):
         """``agent``'s observation of the current positions."""
         return self._observe(self._index[agent])
 
+    def _local_move(self, robot: int, action: int) -> tuple[int, int]:
+        """The hose model's move (the grid kernel here): updates the positions; (outcome, bits)."""
+        outcome, bits = rules.local_move_into(self._verts, robot, action, self._lay, self._next)
+        self._verts, self._next = self._next, self._verts
+        return int(outcome), int(bits)
+
     def step(self, action: int | None) -> None:
         """The selected robot's local move (or its dead step, with ``None``, after the end)."""
         if not self.agents:
@@ -309,8 +315,7 @@ class HoseAECEnv(_HoseShell, AECEnv):
         robot = self._index[agent]
         chosen = check_action(action)
         executed = self._slip(chosen)
-        outcome, bits = rules.local_move_into(self._verts, robot, executed, self._lay, self._next)
-        self._verts, self._next = self._next, self._verts
+        outcome, bits = self._local_move(robot, executed)
         reward = float(rules.reward_of(outcome, bits, self._lay))
         self._steps += 1
 

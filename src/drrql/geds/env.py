@@ -60,6 +60,7 @@ from ..constants import (
     OUT_OF_BOUNDS_BIT,
     OVERSTRETCH_BIT,
 )
+from ..env import HoseAECEnv
 from ..task import HoseTask, check_action
 from . import readout, spline
 from .model import GedsHose, HoseParams
@@ -273,3 +274,30 @@ class GedsHoseWorld:
 
 
 __all__ = ["GedsHoseWorld", "initial_control_points"]
+
+
+class GedsAECEnv(HoseAECEnv):
+    """The round-robin PettingZoo environment of the grid (:class:`drrql.env.HoseAECEnv`) with
+    the GEDS hose underneath: the same agents, spaces, observations (of the commanded cells),
+    infos and truncation; each local move is :meth:`GedsHoseWorld.local_move`."""
+
+    metadata = {**HoseAECEnv.metadata, "name": "drrql_geds_hose_v0"}
+
+    def __init__(self, *, task: HoseTask | None = None, n_control: int = 32, **task_fields) -> None:
+        super().__init__(task=task, **task_fields)
+        self.world = GedsHoseWorld(self.task, n_control=n_control)
+
+    def reset(self, seed: int | None = None, options: dict | None = None) -> None:
+        """Back to the start cells and the start equilibrium of the hose."""
+        self.world.reset()
+        super().reset(seed=seed, options=options)
+
+    def _local_move(self, robot: int, action: int) -> tuple[int, int]:
+        outcome, bits, _ = self.world.local_move(robot, action)
+        self._verts = self.world.verts.copy()
+        return int(outcome), int(bits)
+
+
+def geds_env(**task_fields) -> GedsAECEnv:
+    """The GEDS round-robin environment; any HoseTask field, or ``task=``, plus ``n_control``."""
+    return GedsAECEnv(**task_fields)
