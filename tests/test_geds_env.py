@@ -107,3 +107,19 @@ def test_geds_pettingzoo_env_passes_the_api_test():
     env.step(4)  # robot 1 does none: ok on the grid and on the hose
     assert env.infos["robot_2"]["outcome"] == "ok"
     assert env.world.moves >= 1
+
+
+def test_geds_pictures(tmp_path):
+    from PIL import Image
+
+    from drrql import HoseTask
+    from drrql.geds.env import GedsHoseWorld
+    from drrql.geds.pictures import save_episode_gif, save_png
+
+    world = GedsHoseWorld(HoseTask(), n_control=16)
+    png = save_png(world, tmp_path / "start.png")
+    assert Image.open(png).size[0] > 100
+    gif = save_episode_gif(world, [3, 3, 0, 3, 4, 4], tmp_path / "episode.gif")
+    with Image.open(gif) as im:
+        assert im.n_frames >= 2
+    assert not list(tmp_path.glob(".*"))
