@@ -691,6 +691,47 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- transfer
+
+
+def add_transfer_command(subparsers: Any) -> None:
+    """``drrql transfer``: learning on the GEDS hose from scratch vs from grid tables (SPEC §4)."""
+    p = subparsers.add_parser(
+        "transfer",
+        help="the transfer experiment: GEDS hose from scratch vs from grid-trained tables",
+        description="For each seed: a grid run (authors-code preset), then the same GEDS budget\n"
+        "from scratch and from that run's tables and vetoes; writes transfer.json and transfer.md.",
+        formatter_class=_Formatter,
+    )
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--seeds", type=_positive_int, default=3, help="seeds 0 … K−1 (default 3)")
+    p.add_argument(
+        "--episodes", type=_positive_int, default=150, help="GEDS episodes per run (default 150)"
+    )
+    p.add_argument(
+        "--grid-episodes", type=_positive_int, default=6000, help="grid episodes (default 6000)"
+    )
+    p.add_argument(
+        "--eval-every", type=_positive_int, default=15, help="GEDS evaluation spacing (default 15)"
+    )
+    p.add_argument(
+        "--workers", type=_positive_int, default=2, help="parallel GEDS runs (default 2)"
+    )
+    p.set_defaults(func=cmd_transfer)
+
+
+def cmd_transfer(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .geds.experiment import markdown, run
+
+    data = run(
+        Path(args.out), args.seeds, args.episodes, args.grid_episodes, args.eval_every, args.workers
+    )
+    print(markdown(data))
+    return 0
+
+
 # --------------------------------------------------------------------------- main
 
 #: The subcommand registrars, in the order ``--help`` lists them.
@@ -698,6 +739,7 @@ SUBCOMMANDS: list[Callable[[Any], None]] = [
     add_reproduce_command,
     add_experiment_command,
     add_train_command,
+    add_transfer_command,
     add_render_command,
     add_plot_command,
     add_report_command,

@@ -74,8 +74,13 @@ def run(out: Path, seeds: int = 3, episodes: int = 150, grid_episodes: int = 600
         "scratch": [r for r in runs if r["init_from"] is None],
         "transfer": [r for r in runs if r["init_from"] is not None],
     }
-    (out / "transfer.json").write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
-    (out / "transfer.md").write_text(markdown(data), encoding="utf-8")
+    for name, text in (
+        ("transfer.json", json.dumps(data, indent=2) + "\n"),
+        ("transfer.md", markdown(data)),
+    ):
+        tmp = out / f".{name}.tmp-{os.getpid()}"
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, out / name)  # atomic: a file that exists is complete
     return data
 
 
