@@ -123,3 +123,19 @@ def test_geds_pictures(tmp_path):
     with Image.open(gif) as im:
         assert im.n_frames >= 2
     assert not list(tmp_path.glob(".*"))
+
+
+def test_geds_parallel_env_passes_the_api_test_and_joint_equals_local():
+    from pettingzoo.test import parallel_api_test
+
+    from drrql import HoseTask
+    from drrql.geds.env import GedsHoseWorld, geds_parallel_env
+
+    parallel_api_test(geds_parallel_env(), num_cycles=6)
+    # a round-robin move is the joint move with none elsewhere, on the hose as on the grid
+    a, b = GedsHoseWorld(HoseTask(), n_control=16), GedsHoseWorld(HoseTask(), n_control=16)
+    for robot, action in ((3, 3), (2, 0), (0, 1)):
+        joint = [4, 4, 4, 4]
+        joint[robot] = action
+        assert a.local_move(robot, action) == b.move(joint)
+        assert (a.positions == b.positions).all()

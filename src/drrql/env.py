@@ -353,6 +353,12 @@ class HoseParallelEnv(_HoseShell, ParallelEnv):
         info = self._info(OK, 0)
         return observations, {agent: dict(info) for agent in self.agents}
 
+    def _joint_move(self, actions: np.ndarray) -> tuple[int, int]:
+        """The hose model's joint move (the grid kernel here): updates the positions."""
+        outcome, bits = rules.joint_move_into(self._verts, actions, self._lay, self._next)
+        self._verts, self._next = self._next, self._verts
+        return int(outcome), int(bits)
+
     def step(
         self, actions: dict[str, int]
     ) -> tuple[
@@ -375,8 +381,7 @@ class HoseParallelEnv(_HoseShell, ParallelEnv):
                 )
             chosen[self._index[agent]] = check_action(action, f"actions[{agent!r}]")
         executed = np.array([self._slip(int(a)) for a in chosen], dtype=np.int64)
-        outcome, bits = rules.joint_move_into(self._verts, executed, self._lay, self._next)
-        self._verts, self._next = self._next, self._verts
+        outcome, bits = self._joint_move(executed)
         reward = float(rules.reward_of(outcome, bits, self._lay))
         self._steps += 1
 

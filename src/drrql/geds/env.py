@@ -60,7 +60,7 @@ from ..constants import (
     OUT_OF_BOUNDS_BIT,
     OVERSTRETCH_BIT,
 )
-from ..env import HoseAECEnv
+from ..env import HoseAECEnv, HoseParallelEnv
 from ..task import HoseTask, check_action
 from . import readout, spline
 from .model import GedsHose, HoseParams
@@ -224,20 +224,25 @@ class GedsHoseWorld:
         else:
             self.sim_time += self.hose.settle(dt=1e-3, max_time=10.0, v_tol=1e-3)
 
-    def classes(self, robot: int, action: int) -> tuple[int, np.ndarray]:
-        """Apply the move to the hose (robots' targets, equilibrium) and return (bits, new verts)."""
+    def classes(self, actions: np.ndarray) -> tuple[int, np.ndarray]:
+        """Apply a joint move (one action per robot) to the hose — targets, equilibrium — and
+        return (violation bits, new vertices). A round-robin move is the joint move with ``none``
+        elsewhere, as on the grid."""
         lay = self.lay
         new = self._new
-        _, grid_bits = rules.local_move_into(self.verts, robot, action, lay, new)
+        _, grid_bits = rules.joint_move_into(self.verts, actions, lay, new)
         bits = int(grid_bits) & GRID_BITS
-        old_point = self.hose.robot_points()[robot].copy()
+        old_points = self.hose.robot_points().copy()
         crossing = False
-        if lay.check_crossing and action != NONE:
-            target = (self.verts[robot + 1] + ACTION_DELTAS[action]).astype(np.float64) * CELL
-            crossing = readout.path_crosses_hose(
-                self.hose, old_point, target, exclude_u=float(self.robot_u[robot]),
-                margin_u=1.0 / self.task.n_robots, n_samples=self.n_samples,
-            )  # fmt: skip
+        if lay.check_crossing:
+            for robot, action in enumerate(actions):
+                if action == NONE or crossing:
+                    continue
+                target = (self.verts[robot + 1] + ACTION_DELTAS[action]).astype(np.float64) * CELL
+                crossing = readout.path_crosses_hose(
+                    self.hose, old_points[robot], target, exclude_u=float(self.robot_u[robot]),
+                    margin_u=1.0 / self.task.n_robots, n_samples=self.n_samples,
+                )  # fmt: skip
         self.hose.targets[:] = new[1:].astype(np.float64) * CELL
         self._relax()
         self.moves += 1
@@ -251,19 +256,22 @@ class GedsHoseWorld:
             bits |= OVERSTRETCH_BIT  # the state code cannot represent it (see docstring)
         return bits, new
 
-    def local_move(self, robot: int, action: int) -> tuple[int, int, float]:
-        """Robot (0-based) does ``action``: (outcome code, violation bits, reward).
-
-        The robots' cells advance to the commanded ones whatever the outcome; after a terminal
-        outcome call :meth:`reset` before the next episode.
-        """
-        robot = self.task._check_robot(robot)
-        action = check_action(action)
-        bits, new = self.classes(robot, action)
+    def move(self, actions) -> tuple[int, int, float]:
+        """A joint move: (outcome code, violation bits, reward). The robots' cells advance to the
+        commanded ones whatever the outcome; after a terminal outcome call :meth:`reset`."""
+        acts = self.task.check_actions(actions)
+        bits, new = self.classes(acts)
         outcome = int(rules.outcome_of(bits, new, self.lay))
         reward = float(rules.reward_of(outcome, bits, self.lay))
         rules.copy_vertices(new, self.verts)
         return outcome, bits, reward
+
+    def local_move(self, robot: int, action: int) -> tuple[int, int, float]:
+        """Robot (0-based) does ``action``, everybody else ``none``: (outcome, bits, reward)."""
+        robot = self.task._check_robot(robot)
+        actions = [NONE] * self.task.n_robots
+        actions[robot] = check_action(action)
+        return self.move(actions)
 
     def draw(self, ax=None):
         """The spline hose, robots and goal in grid units (matplotlib axes)."""
@@ -301,3 +309,29 @@ class GedsAECEnv(HoseAECEnv):
 def geds_env(**task_fields) -> GedsAECEnv:
     """The GEDS round-robin environment; any HoseTask field, or ``task=``, plus ``n_control``."""
     return GedsAECEnv(**task_fields)
+
+
+class GedsParallelEnv(HoseParallelEnv):
+    """The joint-move PettingZoo environment of the grid (:class:`drrql.env.HoseParallelEnv`)
+    with the GEDS hose underneath; each step is :meth:`GedsHoseWorld.move`."""
+
+    metadata = {**HoseParallelEnv.metadata, "name": "drrql_geds_hose_v0"}
+
+    def __init__(self, *, task: HoseTask | None = None, n_control: int = 32, **task_fields) -> None:
+        super().__init__(task=task, **task_fields)
+        self.world = GedsHoseWorld(self.task, n_control=n_control)
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """Back to the start cells and the start equilibrium of the hose."""
+        self.world.reset()
+        return super().reset(seed=seed, options=options)
+
+    def _joint_move(self, actions: np.ndarray) -> tuple[int, int]:
+        outcome, bits, _ = self.world.move(actions)
+        self._verts = self.world.verts.copy()
+        return int(outcome), int(bits)
+
+
+def geds_parallel_env(**task_fields) -> GedsParallelEnv:
+    """The GEDS joint-move environment; any HoseTask field, or ``task=``, plus ``n_control``."""
+    return GedsParallelEnv(**task_fields)
