@@ -146,7 +146,6 @@ class GedsHoseWorld:
         src = np.array(task.source, dtype=np.float64) * CELL
         self.robot_u = np.arange(1, n + 1) / n
         self.hose = GedsHose(self.params, source=tuple(src), robot_u=tuple(self.robot_u))
-        self._cache_sampling()
         self._start_verts = task.start_vertices
         start_m = self._start_verts.astype(np.float64) * CELL
         self.hose.x[:] = initial_control_points(start_m, self.hose).ravel()
@@ -158,24 +157,6 @@ class GedsHoseWorld:
         self.moves = 0
         self.sim_time = 0.0
         self.reset()
-
-    def _cache_sampling(self) -> None:
-        """Give the hose a ``points`` with the basis matrices cached per sample count (the model's
-        own recomputes them in Python each call, ~17 ms for 160 samples; here it is a matmul)."""
-        hose, cache = self.hose, {}
-        original = hose.points
-
-        def points(n: int = 200, der: int = 0) -> np.ndarray:
-            b = cache.get((n, der))
-            if b is None:
-                if len(cache) > 8:
-                    return original(n, der)
-                b = cache[(n, der)] = spline.basis_matrix(
-                    np.linspace(0.0, 1.0, n), hose.knots, hose.params.degree, der
-                )
-            return b @ hose.ctrl
-
-        hose.points = points  # type: ignore[method-assign]
 
     # ------------------------------------------------------------------ state
     def reset(self) -> np.ndarray:

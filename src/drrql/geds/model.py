@@ -132,6 +132,7 @@ class GedsHose:
     ) -> None:
         self.params = p = params or HoseParams()
         self.knots = spline.clamped_knots(p.n_ctrl, p.degree)
+        self._sampling_basis: dict[tuple[int, int], np.ndarray] = {}  # see points()
         self.quad = spline.gauss_tables(self.knots, p.degree, p.n_gauss)
         d = np.asarray(direction, dtype=np.float64)
         d = d / np.linalg.norm(d)
@@ -335,9 +336,16 @@ class GedsHose:
 
     # ------------------------------------------------------------- read-outs
     def points(self, n: int = 200, der: int = 0) -> np.ndarray:
-        """Centreline (or its derivative) sampled at ``n`` equally spaced parameters, (n, 2)."""
-        us = np.linspace(0.0, 1.0, n)
-        return spline.basis_matrix(us, self.knots, self.params.degree, der) @ self.ctrl
+        """Centreline (or its derivative) sampled at ``n`` equally spaced parameters, (n, 2).
+
+        The sampling basis depends only on (n, der) and the knots, so it is built once and kept
+        (the read-outs sample the hose after every move)."""
+        basis = self._sampling_basis.get((n, der))
+        if basis is None:
+            us = np.linspace(0.0, 1.0, n)
+            basis = spline.basis_matrix(us, self.knots, self.params.degree, der)
+            self._sampling_basis[(n, der)] = basis
+        return basis @ self.ctrl
 
     def point_at(self, u) -> np.ndarray:
         """q(u) for an array of parameters, (len(u), 2)."""
