@@ -327,7 +327,7 @@ class HoseTask:
 
     def local_move(self, positions: Any, robot: int, action: int) -> MoveResult:
         """Round-robin move of 0-based ``robot``: the joint move with ``none`` elsewhere."""
-        robot = self._check_robot(robot)
+        robot = self.check_robot(robot)
         actions = [NONE] * self.n_robots
         actions[robot] = check_action(action, "action")
         return self.move(positions, actions)
@@ -335,7 +335,7 @@ class HoseTask:
     def obstacle_flags(self, positions: Any, robot: int) -> tuple[bool, bool, bool, bool]:
         """(up, right, down, left): whether that single move of ``robot`` would collide or cross."""
         verts = self.vertices(positions)
-        robot = self._check_robot(robot)
+        robot = self.check_robot(robot)
         bits = rules.obstacle_flags(verts, robot, self._layout, np.empty_like(verts))
         return tuple(bool(bits >> d & 1) for d in range(len(MOVES)))  # type: ignore[return-value]
 
@@ -356,7 +356,8 @@ class HoseTask:
         rules.decode_state_into(np.int64(code), self._layout, self._disc, verts)
         return verts[1:].copy()
 
-    def _check_robot(self, robot: Any) -> int:
+    def check_robot(self, robot: Any) -> int:
+        """Validate a 0-based robot index."""
         if isinstance(robot, bool) or not isinstance(robot, numbers.Integral):
             raise ValueError(f"robot: {robot!r} is not a robot index")
         if not 0 <= robot < self.n_robots:

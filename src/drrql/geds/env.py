@@ -249,7 +249,7 @@ class GedsHoseWorld:
 
     def local_move(self, robot: int, action: int) -> tuple[int, int, float]:
         """Robot (0-based) does ``action``, everybody else ``none``: (outcome, bits, reward)."""
-        robot = self.task._check_robot(robot)
+        robot = self.task.check_robot(robot)
         actions = [NONE] * self.task.n_robots
         actions[robot] = check_action(action)
         return self.move(actions)
