@@ -18,6 +18,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 from . import __version__
@@ -497,7 +498,8 @@ examples:
   drrql experiment my_sweep.toml --backend ray --address auto
   drrql reproduce --out runs/reproduce           (exp1 + plot + report)
 
-Shipped experiments: exp1, exp2, quick, ablations (see drrql/experiments/*.toml).
+Shipped experiments: exp1, exp2, quick, ablations (see drrql/experiments/*.toml), and
+transfer (the GEDS transfer study, the same as 'drrql transfer' with its defaults).
 Rerunning a command skips finished runs and resumes unfinished ones from their checkpoints.
 """
 
@@ -561,6 +563,11 @@ def _sweep(experiment_arg: str, out: str | None, args: argparse.Namespace):
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
+    if args.experiment == "transfer":  # the GEDS transfer study is not a sweep of grid runs
+        from .geds.experiment import markdown, run
+
+        print(markdown(run(Path(args.out or "runs/transfer"), workers=args.workers or 2)))
+        return 0
     _sweep(args.experiment, args.out, args)
     return 0
 
