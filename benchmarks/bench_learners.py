@@ -168,8 +168,8 @@ def main() -> None:
             "visited_states: distinct state codes over all owners' tables; D-RR-QL robot i keeps "
             "rows only for states where it acted, the joint learners give every owner a row",
             "payload_bytes_per_state: payload of one row in every owner's table (hash index and "
-            "spare capacity excluded); D-RR-QL's row holds Q (40 B), flags (8 B) and the learned "
-            "model for composition (120 B deterministic) per robot",
+            "spare capacity excluded); D-RR-QL's row holds Q (40 B), flags (1 B) and the learned "
+            "model for composition (80 B deterministic) per robot",
             "bytes_per_state_allocated: every array the learner holds (capacity, vetoes, index "
             "included) over visited_states",
         ],
