@@ -136,6 +136,7 @@ def test_resume_after_sigkill_gives_identical_files(tmp_path):
     subprocess.run([*cmd, "--out", str(killed)], check=True, capture_output=True, timeout=600)
     assert run_files(killed) == run_files(straight)
     assert not list(killed.glob("runs/.*"))  # no temporary folders left
+    assert not (killed / "checkpoints").exists()  # nor checkpoints, finished or half-written
 
 
 def test_ray_backend_gives_the_same_files_as_the_pool(tmp_path):

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import time
 import tomllib
 from dataclasses import asdict, dataclass, field
@@ -311,8 +312,13 @@ def run_experiment(
     if bar is not None:
         bar.close()
     checkpoints = out / "checkpoints"
-    if checkpoints.is_dir() and not any(checkpoints.iterdir()):
-        checkpoints.rmdir()
+    if checkpoints.is_dir():
+        for stale in checkpoints.glob(".*.tmp-*"):  # half-written by a killed worker
+            stale.unlink(missing_ok=True)
+        if not any(checkpoints.iterdir()):
+            checkpoints.rmdir()
+    for stale in (out / "runs").glob(".*.tmp-*") if (out / "runs").is_dir() else ():
+        shutil.rmtree(stale, ignore_errors=True)
     return summaries
 
 
