@@ -585,7 +585,10 @@ def _legend(
         if len(markers) > 1
         else []
     )
-    rows = max(len(policy_items), len(preset_items), min(len(learners), 4), 1)
+    # at most four learner columns: many learners (the ablations) stack into more rows
+    rows = max(
+        len(policy_items), len(preset_items), min(len(learners), 4), -(-len(learners) // 4), 1
+    )
     for i in range(0, len(learners), rows):
         sections.append(learners[i : i + rows])
     for items in (policy_items, preset_items):
@@ -596,6 +599,8 @@ def _legend(
         column = column + [(blank, "")] * (rows - len(column))
         handles += [h for h, _ in column]
         labels += [t for _, t in column]
+    width, height = fig.get_size_inches()
+    fig.set_size_inches(max(width, 2.9 * len(sections)), height + 0.2 * max(rows - 4, 0))
     fig.legend(
         handles,
         labels,
