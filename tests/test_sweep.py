@@ -161,3 +161,9 @@ def test_rerun_skips_finished_runs(tmp_path):
     lines.clear()
     run_experiment(exp, tmp_path / "o", workers=1, progress=False, echo=lines.append)
     assert lines == ["6 of 6 runs already done; 0 to go"]
+
+
+def test_a_shipped_name_wins_over_a_folder_of_that_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "quick").mkdir()  # e.g. the output of an earlier `drrql experiment quick --out quick`
+    assert load_experiment("quick").name == "quick"

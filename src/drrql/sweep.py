@@ -100,7 +100,7 @@ def shipped_experiments() -> list[str]:
 def load_experiment(name_or_path: str) -> Experiment:
     """An experiment by shipped name (``exp1``) or TOML file path, fully validated."""
     path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists():
+    if path.suffix == ".toml" or (path.is_file() and name_or_path not in shipped_experiments()):
         try:
             text = path.read_text(encoding="utf-8")
         except OSError as err:
