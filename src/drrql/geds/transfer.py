@@ -9,7 +9,11 @@ over :class:`~drrql.geds.env.GedsHoseWorld`, with the very arrays of a
 
 The loop is Python, one iteration per local move: the physics (a quasi-static Newton solve and
 the strain and crossing read-outs, ≈ 2 ms per move) dominates the few microseconds of kernel
-dispatch, so a compiled loop would not buy anything here.
+dispatch, so a compiled loop would not buy anything here. Its per-move bookkeeping (the open
+cycles, the terminal updates) mirrors the body of ``train_episodes`` on purpose: factoring it into
+shared numba functions was tried and measured 25 % slower on the grid (430 k vs 572 k local
+moves/s, identical results), since the call or IR inlining of a function with ~30 array arguments
+costs more than a grid move. Keep the two in step; the transfer tests exercise this one.
 
 ``init_from``: a grid run folder written by ``drrql train``; its ``tables.npz`` is loaded with
 :meth:`RoundRobinLearner.load_state_arrays` (Q tables, obstacle flags, model, vetoes) and its
