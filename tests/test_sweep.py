@@ -165,5 +165,7 @@ def test_rerun_skips_finished_runs(tmp_path):
 
 def test_a_shipped_name_wins_over_a_folder_of_that_name(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    (tmp_path / "quick").mkdir()  # e.g. the output of an earlier `drrql experiment quick --out quick`
+    (
+        tmp_path / "quick"
+    ).mkdir()  # e.g. the output of an earlier `drrql experiment quick --out quick`
     assert load_experiment("quick").name == "quick"
