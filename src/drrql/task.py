@@ -297,7 +297,11 @@ class HoseTask:
 
     def check_actions(self, actions: Any) -> np.ndarray:
         """Validate a joint action: a length-N sequence of integers 0 … 4."""
-        if isinstance(actions, (str, bytes)) or np.ndim(actions) != 1:
+        try:
+            ndim = np.ndim(actions)
+        except ValueError:  # a ragged sequence, e.g. one action given as a list
+            ndim = -1
+        if isinstance(actions, (str, bytes)) or ndim != 1:
             raise ValueError(
                 f"actions: {actions!r} is not allowed; expected a sequence of {self.n_robots} actions"
             )
