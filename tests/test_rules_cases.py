@@ -332,3 +332,16 @@ def test_segment_primitive_matches_parametric_solution():
 
 def test_classes_order():
     assert CLASSES == ("out_of_bounds", "collision", "overstretch", "hose_crossing")
+
+
+def test_following_the_predecessor_in_a_joint_move_is_a_crossing(impl):
+    # Two robots in a row: S (0,0), R1 (1,1), R2 (2,1); joint move both left: R1 -> (0,1),
+    # R2 -> (1,1), the cell R1 leaves. No shared cell, no swap, segments 1 and 1 long. But R2's
+    # path (2,1)-(1,1) ends on old segment 1 = (0,0)-(1,1), which is not attached to R2 (R2 holds
+    # segment 2 only) -> hose_crossing, as SPEC §1 rule 4 reads. Round-robin, the same move of R2
+    # alone would land on R1: a collision.
+    small = dict(half_width=3, half_height=3, source=(0, 0), goal=(-3, 3), max_segment=4.0)
+    new, outcome, violations = impl.move([(1, 1), (2, 1)], [LEFT, LEFT], **small)
+    assert new == [(0, 1), (1, 1)]
+    assert (outcome, violations) == ("hose_crossing", ("hose_crossing",))
+    assert impl.move([(1, 1), (2, 1)], [LEFT, LEFT], check_crossing=False, **small)[1] == "ok"
