@@ -245,6 +245,37 @@ def violated_classes(old, new, lay) -> int:
     return bits
 
 
+@njit(cache=True, inline="always")
+def _mover_collides(new, v) -> bool:
+    """Whether vertex v shares its cell with another robot (class 2 for a single mover)."""
+    for w in range(1, new.shape[0]):
+        if w != v and new[w, 0] == new[v, 0] and new[w, 1] == new[v, 1]:
+            return True
+    return False
+
+
+@njit(cache=True, inline="always")
+def _mover_crosses(old, new, v) -> bool:
+    """Class 4 for a move of vertex v alone from a simple ``old``: its path, the folds at the joints
+    of its two segments and those segments against every non-adjacent one."""
+    n = new.shape[0] - 1
+    if path_meets_old_hose(old, new, v):
+        return True
+    for j in range(max(v - 1, 1), min(v + 1, n - 1) + 1):  # joints j (segments j, j + 1)
+        if _folds_back(
+            new[j - 1, 0], new[j - 1, 1], new[j, 0], new[j, 1], new[j + 1, 0], new[j + 1, 1]
+        ):
+            return True
+    for s in range(v, min(v + 1, n) + 1):  # changed segment s against every non-adjacent one
+        for k in range(1, n + 1):
+            if abs(k - s) >= 2 and segments_touch(
+                new[s - 1, 0], new[s - 1, 1], new[s, 0], new[s, 1],
+                new[k - 1, 0], new[k - 1, 1], new[k, 0], new[k, 1],
+            ):  # fmt: skip
+                return True
+    return False
+
+
 @njit(cache=True)
 def single_mover_classes(old, new, v, lay) -> int:
     """:func:`violated_classes` for a move of vertex v alone from a state ``old`` violating nothing.
@@ -261,35 +292,15 @@ def single_mover_classes(old, new, v, lay) -> int:
     bits = 0
     if abs(x) > lay.half_width or abs(y) > lay.half_height:
         bits |= OUT_OF_BOUNDS_BIT
-    for w in range(1, n + 1):
-        if w != v and new[w, 0] == x and new[w, 1] == y:
-            bits |= COLLISION_BIT
-            break
+    if _mover_collides(new, v):
+        bits |= COLLISION_BIT
     for k in range(v, min(v + 1, n) + 1):  # the mover's segments v and v + 1
         ddx, ddy = new[k, 0] - new[k - 1, 0], new[k, 1] - new[k - 1, 1]
         if ddx * ddx + ddy * ddy > lay.max_d2:
             bits |= OVERSTRETCH_BIT
             break
-    if lay.check_crossing:
-        crossing = path_meets_old_hose(old, new, v)
-        for j in range(
-            max(v - 1, 1), min(v + 1, n - 1) + 1
-        ):  # joints j (segments j, j + 1) touching v, v + 1
-            if not crossing and _folds_back(
-                new[j - 1, 0], new[j - 1, 1], new[j, 0], new[j, 1], new[j + 1, 0], new[j + 1, 1]
-            ):
-                crossing = True
-        for s in range(v, min(v + 1, n) + 1):  # changed segment s against every non-adjacent one
-            for k in range(1, n + 1):
-                if crossing:
-                    break
-                if abs(k - s) >= 2 and segments_touch(
-                    new[s - 1, 0], new[s - 1, 1], new[s, 0], new[s, 1],
-                    new[k - 1, 0], new[k - 1, 1], new[k, 0], new[k, 1],
-                ):  # fmt: skip
-                    crossing = True
-        if crossing:
-            bits |= HOSE_CROSSING_BIT
+    if lay.check_crossing and _mover_crosses(old, new, v):
+        bits |= HOSE_CROSSING_BIT
     return bits
 
 
@@ -362,11 +373,19 @@ def obstacle_flags(verts, robot, lay, scratch, valid=False) -> int:
     would cause ``collision`` or ``hose_crossing`` (SPEC §1). ``scratch``: an (N + 1, 2) buffer.
     ``valid``: ``verts`` is known to violate nothing (then the incremental check is used)."""
     flags = 0
+    if valid:  # only the mover changes: one copy, and just the two classes a flag reports
+        v = robot + 1
+        copy_vertices(verts, scratch)
+        for d in range(4):
+            scratch[v, 0] = verts[v, 0] + ACTION_DELTAS[d, 0]
+            scratch[v, 1] = verts[v, 1] + ACTION_DELTAS[d, 1]
+            if _mover_collides(scratch, v) or (
+                lay.check_crossing and _mover_crosses(verts, scratch, v)
+            ):
+                flags |= 1 << d
+        return flags
     for d in range(4):
-        if valid:
-            _, bits = valid_local_move_into(verts, robot, d, lay, scratch)
-        else:
-            _, bits = local_move_into(verts, robot, d, lay, scratch)
+        _, bits = local_move_into(verts, robot, d, lay, scratch)
         if bits & OBSTACLE_BITS:
             flags |= 1 << d
     return flags
