@@ -119,7 +119,13 @@ from ..explore import EPSILON_GREEDY, SOFTMAX, greedy, schedule, select, softmax
 from ..protocol import JOINT_LEARNER_CLASSES
 from ..rules import copy_vertices, encode_state, joint_move_into, reward_of, slip_action
 from ..tables import SparseTable, find_or_insert, find_row
-from .common import FIRST_TRAIN_GOAL, LOCAL_MOVES, N_COUNTERS, TIP_CELLS, TRAIN_GOALS, mark_tip
+from .common import (
+    FIRST_TRAIN_GOAL,
+    LOCAL_MOVES,
+    TRAIN_GOALS,
+    TrainingRecord,
+    mark_tip,
+)
 
 ALL = (1 << N_ACTIONS) - 1  # the allowed-set bitmask of all five actions (no vetoes)
 # variable-elimination semirings
@@ -880,7 +886,7 @@ def evaluate_coordinated(
 # --------------------------------------------------------------------------- the Python shells
 
 
-class JointLearner:
+class JointLearner(TrainingRecord):
     """What the four baselines share: a SparseTable, the tip-cell record, counters, save/load.
 
     Subclasses set ``NAME``, build ``self.table`` in ``_build`` and implement ``_train_kernel``
@@ -898,9 +904,7 @@ class JointLearner:
             )
         self.task, self.cfg = task, cfg
         self.params = make_params(task, cfg, self._beta(cfg))
-        self.tip_seen = np.zeros((2 * task.half_width + 1, 2 * task.half_height + 1), dtype=bool)
-        self.counters = np.zeros(N_COUNTERS, dtype=np.int64)
-        self.counters[FIRST_TRAIN_GOAL] = -1
+        self._new_record(task)
         self.table = self._build()
 
     def _beta(self, cfg) -> float | None:
@@ -914,27 +918,6 @@ class JointLearner:
         return int(min(4096, max(64, _INITIAL_PAYLOAD_BYTES // max(1, row_bytes))))
 
     # ------------------------------------------------------------------ protocol interface
-
-    @property
-    def tip_cells(self) -> int:
-        """Distinct tip cells met in non-violating training states (start included)."""
-        return int(self.counters[TIP_CELLS])
-
-    @property
-    def local_moves(self) -> int:
-        """Local moves trained so far (a joint step counts N)."""
-        return int(self.counters[LOCAL_MOVES])
-
-    @property
-    def train_goals(self) -> int:
-        """Training episodes that reached the goal."""
-        return int(self.counters[TRAIN_GOALS])
-
-    @property
-    def first_train_goal(self) -> int:
-        """The number of the first training episode (1-based) whose tip reached the goal, else −1."""
-        first = int(self.counters[FIRST_TRAIN_GOAL])
-        return first + 1 if first >= 0 else -1
 
     def visited_states(self) -> int:
         """Distinct states visited (every owner holds a row for each: one count per state)."""

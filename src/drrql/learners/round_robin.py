@@ -55,7 +55,13 @@ from ..rules import (
 )
 from ..tables import SparseTable, find_or_insert, find_row
 from ..vetoes import ALL_ACTIONS, allowed_actions, new_vetoes, record
-from .common import FIRST_TRAIN_GOAL, LOCAL_MOVES, N_COUNTERS, TIP_CELLS, TRAIN_GOALS, mark_tip
+from .common import (
+    FIRST_TRAIN_GOAL,
+    LOCAL_MOVES,
+    TRAIN_GOALS,
+    TrainingRecord,
+    mark_tip,
+)
 
 COMMUNICATION_FREE, COMMUNICATING, CENTRALIZED = 0, 1, 2
 UTS_CODE = -2  # model: the move ended in an undesired terminal state
@@ -447,7 +453,7 @@ def make_params(task, cfg) -> RRParams:
     )
 
 
-class RoundRobinLearner:
+class RoundRobinLearner(TrainingRecord):
     """A D-RR-QL-family learner: per-robot sparse tables (one table when centralized), the MSAV
     modules, traces, the learned model and the tip-cell record. Robot i's state is its own rows
     of every array (``robot_arrays``), so each robot can be saved, loaded and run on its own."""
@@ -475,19 +481,7 @@ class RoundRobinLearner:
         self.trace_pair = np.zeros((owners, cfg.max_traces), dtype=np.int64)
         self.trace_e = np.zeros((owners, cfg.max_traces))
         self.trace_len = np.zeros(owners, dtype=np.int64)
-        self.tip_seen = np.zeros((2 * task.half_width + 1, 2 * task.half_height + 1), dtype=bool)
-        self.counters = np.zeros(N_COUNTERS, dtype=np.int64)
-        self.counters[FIRST_TRAIN_GOAL] = -1
-
-    @property
-    def tip_cells(self) -> int:
-        """Distinct tip cells met in non-violating training states (start included)."""
-        return int(self.counters[TIP_CELLS])
-
-    @property
-    def local_moves(self) -> int:
-        """Local moves trained so far."""
-        return int(self.counters[LOCAL_MOVES])
+        self._new_record(task)
 
     def train(self, first_episode: int, last_episode: int, rng: np.random.Generator) -> None:
         """Run training episodes first_episode … last_episode − 1 in the kernel."""
@@ -552,12 +546,6 @@ class RoundRobinLearner:
         if policy == "composed":
             return self.evaluate_composed(max_cycles, rng)
         raise ValueError(f"policy: {policy!r} is not allowed; choose round_robin or composed")
-
-    @property
-    def first_train_goal(self) -> int:
-        """The number of the first training episode (1-based) whose tip reached the goal, else −1."""
-        first = int(self.counters[FIRST_TRAIN_GOAL])
-        return first + 1 if first >= 0 else -1
 
     # ------------------------------------------------------------------ save / load
 
