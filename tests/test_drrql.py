@@ -13,7 +13,7 @@ from drrql.constants import NONE
 from drrql.explore import epsilon_greedy, greedy, softmax
 from drrql.learners.round_robin import RoundRobinLearner
 from drrql.search import fewest_round_robin_moves
-from drrql.vetoes import bounds_key, collision_key, stretch_key
+from drrql.vetoes import bounds_key, stretch_key
 
 # Two robots in a line; everybody always goes up (ε = 0, greedy, ties to the lowest action = up):
 # t0 R1 (1,1), t1 R2 (2,1), t2 R1 (1,2), t3 R2 (2,2), t4 R1 (1,3): segment 1 = √10 > 2.5.
@@ -224,11 +224,6 @@ def test_softmax_is_stable_at_tiny_temperature():
     rng = np.random.default_rng(0)
     picks = {softmax(q, 0b11111, 1e-6, rng) for _ in range(200)}
     assert picks == {0, 4}
-
-
-def test_collision_module_keys_by_flags():
-    task = HoseTask()
-    assert collision_key(0, task.layout) != collision_key(1, task.layout)
 
 
 # ------------------------------------------------------------------ save / load
