@@ -1,4 +1,4 @@
-"""The joint-action baselines (drrql.learners.baselines): variable elimination against brute
+"""The joint-action baselines (drrql.learners.joint): variable elimination against brute
 force, each learner against breadth-first search on tiny tasks, D-QL's monotone values and the
 climbing game, the protocol, and save/load."""
 
@@ -14,20 +14,15 @@ from hypothesis import strategies as st
 from scipy.special import logsumexp
 
 from drrql import HoseTask
-from drrql.config import JOINT_LEARNERS, LearnerConfig, RunConfig
+from drrql.config import LearnerConfig, RunConfig
 from drrql.constants import GOAL, N_ACTIONS
 from drrql.errors import ConfigError
-from drrql.learners.baselines import (
-    LEARNER_CLASSES,
-    CoordinatedRLearner,
-    DistributedQLearner,
-    TeamQLearner,
-    VEPlan,
-    dql_update,
-    hysteretic_update,
-    min_degree_order,
-)
-from drrql.protocol import JOINT_LEARNER_CLASSES, train
+from drrql.learners import registry
+from drrql.learners.joint.coordinated_rl import CoordinatedRLearner
+from drrql.learners.joint.independent import DistributedQLearner, dql_update, hysteretic_update
+from drrql.learners.joint.team_ql import TeamQLearner
+from drrql.learners.variable_elimination import VEPlan, min_degree_order
+from drrql.protocol import make_learner, train
 
 NAMES = ("team-ql", "distributed-ql", "coordinated-rl", "hysteretic-ql")
 ONE_ROBOT = HoseTask(half_width=2, start=[(1, 0)], goal=(-1, 0), max_segment=2.0, max_cycles=20)
@@ -157,10 +152,11 @@ def test_plan_rejects_bad_graphs():
 
 
 def test_registered():
-    assert set(NAMES) <= set(JOINT_LEARNERS)
+    assert set(NAMES) == set(registry.names_of("joint"))
     for name in NAMES:
-        assert JOINT_LEARNER_CLASSES[name] is LEARNER_CLASSES[name]
-        assert LearnerConfig(learner=name).learner == name
+        learner = make_learner(RunConfig.from_overrides({"learner": name}))
+        assert type(learner) is registry.get(name).load()
+        assert name == learner.NAME and learner.POLICIES == ("joint",)
 
 
 @pytest.mark.parametrize("exploration", ["softmax", "epsilon"])
@@ -171,7 +167,7 @@ def test_registered():
 def test_learns_the_optimal_joint_policy(task, episodes, name, exploration):
     optimum = fewest_joint_steps(task)
     cfg = LearnerConfig(learner=name, episodes=episodes, exploration=exploration)
-    learner = LEARNER_CLASSES[name](task, cfg)
+    learner = registry.get(name).load()(task, cfg)
     learner.train(0, episodes, np.random.default_rng(0))
     ret, outcome, steps = learner.evaluate("joint", 20, np.random.default_rng(0))
     assert outcome == GOAL
@@ -288,7 +284,7 @@ def test_protocol_trains_and_evaluates_joint(name):
 def test_save_load_continues_identically(name, exploration):
     task = TWO_ROBOTS.replace(slip=0.1)  # the slip draws must line up too
     cfg = LearnerConfig(learner=name, episodes=3000, exploration=exploration)
-    cls = LEARNER_CLASSES[name]
+    cls = registry.get(name).load()
     straight = cls(task, cfg)
     straight.train(0, 3000, np.random.default_rng(7))
     first = cls(task, cfg)
@@ -314,7 +310,7 @@ def test_save_load_continues_identically(name, exploration):
 def test_baselines_refuse_vetoes_and_bad_beta():
     with pytest.raises(ConfigError, match="vetoes"):
         TeamQLearner(TWO_ROBOTS, LearnerConfig(learner="team-ql", vetoes=True))
-    learner = LEARNER_CLASSES["hysteretic-ql"](
+    learner = registry.get("hysteretic-ql").load()(
         TWO_ROBOTS, LearnerConfig(learner="hysteretic-ql", alpha=0.2)
     )
     assert learner.params.beta == pytest.approx(0.02)

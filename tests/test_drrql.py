@@ -13,7 +13,7 @@ from drrql.constants import NONE
 from drrql.explore import epsilon_greedy, greedy, softmax
 from drrql.learners.round_robin import RoundRobinLearner
 from drrql.search import fewest_round_robin_moves
-from drrql.vetoes import bounds_key, stretch_key
+from drrql.vetoes import module_keys
 
 # Two robots in a line; everybody always goes up (ε = 0, greedy, ties to the lowest action = up):
 # t0 R1 (1,1), t1 R2 (2,1), t2 R1 (1,2), t3 R2 (2,2), t4 R1 (1,3): segment 1 = √10 > 2.5.
@@ -85,8 +85,9 @@ def test_authors_code_departures_by_hand():
     assert all(agent.q_values(r, p)[0] == 0.0 for r, p in ((0, S4), (1, S3)))
     verts = SCRIPT_TASK.vertices(S4)
     lay, di = SCRIPT_TASK.layout, SCRIPT_TASK.disc_index
-    assert agent.vetoes.fails[0, stretch_key(verts, 0, lay, di), 0] == 1
-    assert agent.vetoes.fails[0, bounds_key(verts, 0, lay), 0] == 0
+    stretch, _, bounds = module_keys(verts, 0, 0, lay, di, agent.vetoes.base)
+    assert agent.vetoes.fails[0, stretch, 0] == 1
+    assert agent.vetoes.fails[0, bounds, 0] == 0
 
 
 # ------------------------------------------------------------------ value iteration

@@ -6,7 +6,6 @@ from __future__ import annotations
 import csv
 import json
 import shutil
-import sys
 import time
 from pathlib import Path
 
@@ -14,8 +13,10 @@ import numpy as np
 import pytest
 
 from drrql import plots, report
+from drrql import results as rf
 from drrql.cli import main
 from drrql.config import RunConfig
+from drrql.learners import registry
 from drrql.protocol import train
 from drrql.results import write_run
 
@@ -111,7 +112,7 @@ def tips(run_dir: Path) -> dict[int, int]:
 
 
 def test_load_groups_and_missing(experiment):
-    results = plots.load_results(experiment)
+    results = rf.load_results(experiment)
     assert results.kind == "experiment"
     assert [g.key for g in results.groups] == [
         ("MSAV", "paper", 1000),
@@ -125,7 +126,7 @@ def test_load_groups_and_missing(experiment):
 
 
 def test_series_are_the_csv_means(experiment):
-    results = plots.load_results(experiment)
+    results = rf.load_results(experiment)
     for group in results.groups:
         dirs = [experiment / "runs" / r.run_id for r in group.runs]
         for policy in group.policies:
@@ -183,11 +184,11 @@ def test_colours_fixed_per_learner_and_distinct_per_label():
             ("Team-QL", "team-ql"),
         )
     )
-    results = plots.Results(Path("."), "experiment", "x", "", groups, ())
+    results = rf.Results(Path("."), "experiment", "x", "", groups, ())
     colours = plots.label_colours(results)
     assert colours == {
-        "Team-QL": plots.LEARNER_COLOURS["team-ql"],
-        "MSAV": plots.LEARNER_COLOURS["drrql-msav"],
+        "Team-QL": registry.colour("team-ql"),
+        "MSAV": registry.colour("drrql-msav"),
         "MSAV no traces": plots.EXTRA_COLOURS[0],
     }
 
@@ -225,7 +226,7 @@ def test_log_x_for_wide_ranges():
 
 def _group(label, learner, points=((500, 1.0), (1000, 2.0))):
     episodes = points[-1][0]
-    run = plots.Run(
+    run = rf.Run(
         "r",
         Path("."),
         {"config": {"learner": {"learner": learner, "episodes": episodes}}},
@@ -247,12 +248,12 @@ def _group(label, learner, points=((500, 1.0), (1000, 2.0))):
         episodes,
         0,
     )
-    return plots.Group(label, "paper", episodes, (run,))
+    return rf.Group(label, "paper", episodes, (run,))
 
 
 def _figure_of(points):
     group = _group("Team", "team-ql", points)
-    results = plots.Results(Path("."), "run", "x", "", (group,), ())
+    results = rf.Results(Path("."), "run", "x", "", (group,), ())
     return plots.draw_figure(results, "tip_cells")
 
 
@@ -369,13 +370,6 @@ def test_report_search_cache_and_modes(fresh, monkeypatch):
     assert "moves /" in text2 and "not computed (--search none)" in text2
 
 
-def test_report_without_search_module(fresh, monkeypatch):
-    monkeypatch.setitem(sys.modules, "drrql.search", None)  # import fails
-    text = report.write_report(fresh).read_text()
-    assert "not computed (drrql.search unavailable" in text
-    assert not (fresh / "optimum.json").exists()
-
-
 def test_report_is_a_function_of_the_files(fresh):
     a = report.write_report(fresh, search="none").read_text()
     b = report.write_report(fresh, search="none").read_text()
@@ -402,7 +396,7 @@ def test_single_run_folder(tmp_path):
     config = RunConfig.from_overrides({**TINY, "episodes": 300})
     result = train(config, 0, progress=False)
     run_dir = write_run(tmp_path / "one", result, 1.0)
-    results = plots.load_results(run_dir)
+    results = rf.load_results(run_dir)
     assert results.kind == "run" and len(results.groups) == 1
     assert results.groups[0].label == "D-RR-QL+MSAV"
     assert main(["plot", str(run_dir)]) == 0

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from drrql import VIOLATION_NAMES, HoseTask, render
+from drrql import VIOLATION_NAMES, HoseTask, atomic, render
 from drrql.constants import DOWN, LEFT, NONE, RIGHT, UP
 
 PAPER = HoseTask()
@@ -160,7 +160,7 @@ def test_save_png_is_atomic(tmp_path, monkeypatch):
     def boom(*args, **kwargs):
         raise OSError("disk full")
 
-    monkeypatch.setattr(render.os, "replace", boom)
+    monkeypatch.setattr(atomic.os, "replace", boom)
     with pytest.raises(OSError, match="disk full"):
         render.save_png(PAPER, out)
     assert out.read_bytes() == b"old"
@@ -242,7 +242,7 @@ def test_save_gif_is_atomic(tmp_path, monkeypatch):
             raise RuntimeError("drawing failed")
         return real_draw(*args, **kwargs)
 
-    monkeypatch.setattr(render, "draw", flaky)
+    monkeypatch.setattr(render.files, "draw", flaky)
     with pytest.raises(RuntimeError, match="drawing failed"):
         render.save_gif(PAPER, frames, tmp_path / "x.gif")
     assert os.listdir(tmp_path) == []

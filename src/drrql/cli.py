@@ -624,7 +624,7 @@ are cached in DIR/optimum.json.
 def _results_dir(text: str):
     from pathlib import Path
 
-    from .plots import folder_kind
+    from .results import folder_kind
 
     directory = Path(text)
     if folder_kind(directory) is None:
@@ -649,7 +649,8 @@ def add_plot_command(subparsers: Any) -> None:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from .plots import ResultsFolderError, make_figures
+    from .plots import make_figures
+    from .results import ResultsFolderError
 
     directory = _results_dir(args.dir)
     try:
@@ -684,8 +685,9 @@ def add_report_command(subparsers: Any) -> None:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from .plots import ResultsFolderError, figure_paths, make_figures
+    from .plots import figure_paths, make_figures
     from .report import write_report
+    from .results import ResultsFolderError
 
     directory = _results_dir(args.dir)
     try:

@@ -5,7 +5,7 @@ default; configs change by :func:`dataclasses.replace` / :meth:`RunConfig.with_o
 validate again. Flat ``field=value`` overrides (the CLI, TOML files) name task and learner
 fields alike: the two sets of names are disjoint.
 
-Presets (SPEC §2, "The authors' code as run"):
+Presets (docs/spec.md §2.8):
 
 - ``paper`` — the paper as written (the default): Eq. 12, no traces, γ^N bootstrap, learning
   from failures, hose crossing checked, −1 per UTS.
@@ -26,29 +26,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .errors import ConfigError
+from .learners import registry
 from .task import HoseTask, task_fields
 
-#: The learners of the D-RR-QL family: (variant, vetoes).
-ROUND_ROBIN_LEARNERS = {
-    "drrql-msav": ("communication_free", True),
-    "drrql": ("communication_free", False),
-    "drrql-comm": ("communicating", True),
-    "centralized": ("centralized", True),
-}
-#: Joint-action baselines (issue 4) register here too; the protocol dispatches on the name.
-JOINT_LEARNERS: dict[str, str] = {
-    "team-ql": "Team Q-learning (Littman 2001): one Q over states × 5^N joint actions",
-    "distributed-ql": "Distributed Q-learning (Lauer & Riedmiller 2000): optimistic local Q_i, π on strict improvement",
-    "coordinated-rl": "Coordinated RL (Guestrin et al. 2002): edge factors on the hose chain, variable elimination",
-    "hysteretic-ql": "Hysteretic Q-learning (Matignon et al. 2007): independent Q_i, rates α (δ ≥ 0) and β < α",
-}
-VARIANTS = ("communication_free", "communicating", "centralized")
 EXPLORATIONS = ("softmax", "epsilon")
-
-
-def learner_names() -> tuple[str, ...]:
-    """Every learner the protocol can train."""
-    return (*ROUND_ROBIN_LEARNERS, *JOINT_LEARNERS)
 
 
 @dataclass(frozen=True)
@@ -56,7 +37,7 @@ class LearnerConfig:
     """The learner and the training protocol (SPEC §2–3), with the paper's defaults."""
 
     learner: str = "drrql-msav"
-    """Which learner: drrql-msav (default), drrql (no vetoes), drrql-comm, centralized, or a baseline."""
+    """Which learner: a name of :mod:`drrql.learners.registry` (default drrql-msav, the paper's)."""
     vetoes: bool | None = None
     """Use MSAV vetoes; None means the learner's own default (on for drrql-msav, drrql-comm, centralized)."""
     alpha: float = 0.1
@@ -110,11 +91,7 @@ class LearnerConfig:
     """Coordinated RL's coordination graph as factor scopes of 0-based robots; None: the hose chain."""
 
     def __post_init__(self) -> None:
-        if self.learner not in learner_names():
-            raise ConfigError(
-                "learner",
-                f"{self.learner!r} is not a learner; allowed: {', '.join(learner_names())}",
-            )
+        registry.get(self.learner)  # an unknown name is a ConfigError naming the field
         for name, lo, hi, lo_open in (
             ("alpha", 0.0, 1.0, True),
             ("gamma", 0.0, 1.0, False),
@@ -180,11 +157,7 @@ class LearnerConfig:
             raise ConfigError(
                 "vetoes", f"{self.vetoes!r} is not allowed; must be true, false or unset"
             )
-        if (
-            self.learner in ROUND_ROBIN_LEARNERS
-            and self.variant == "communicating"
-            and self.lam > 0
-        ):
+        if self.variant == "communicating" and self.lam > 0:
             raise ConfigError(
                 "lam",
                 "eligibility traces need the TD errors of every robot: use the communication-free "
@@ -192,20 +165,21 @@ class LearnerConfig:
             )
 
     @property
+    def spec(self) -> registry.LearnerSpec:
+        """The learner's registry row."""
+        return registry.get(self.learner)
+
+    @property
     def variant(self) -> str:
-        """communication_free, communicating or centralized (D-RR-QL family only)."""
-        return (
-            ROUND_ROBIN_LEARNERS[self.learner][0]
-            if self.learner in ROUND_ROBIN_LEARNERS
-            else "joint"
-        )
+        """The D-RR-QL variant (communication_free, communicating, centralized), else the family."""
+        return str(self.spec.options.get("variant", self.spec.family))
 
     @property
     def uses_vetoes(self) -> bool:
         """Whether MSAV vetoes are on (the field, else the learner's default)."""
         if self.vetoes is not None:
             return self.vetoes
-        return ROUND_ROBIN_LEARNERS.get(self.learner, ("", False))[1]
+        return bool(self.spec.defaults.get("vetoes", False))
 
     def eval_points(self) -> list[int]:
         """Episode counts after which the greedy policies are evaluated."""

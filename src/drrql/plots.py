@@ -1,6 +1,6 @@
-"""The paper's figures, drawn from result files alone (SPEC §3, Figs 4–9).
+"""The paper's figures, drawn from result files alone (docs/spec.md §3, Figs 4–9).
 
-Input is a results folder of one of two kinds:
+Input is a results folder (:func:`drrql.results.load_results`) of one of two kinds:
 
 - an **experiment folder** — ``experiment.json`` (name, description, the runs it lists) and
   ``runs/<run_id>/`` run folders written by the sweep; a listed run without a finished folder is
@@ -40,8 +40,6 @@ matplotlib is imported inside the drawing functions (no pyplot, no global state:
 
 from __future__ import annotations
 
-import json
-import os
 import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -50,35 +48,15 @@ from typing import Any
 
 import numpy as np
 
-from .results import read_evaluations, read_manifest, read_tip_cells
+from .atomic import atomic_path
+from .learners import registry
+from .results import Group, Results, Run, load_results
 
 #: Names of the figures (without extension) and the formats each is saved in.
 FIGURE_NAMES = ("return", "tip_cells")
 FIGURE_FORMATS = ("png", "svg")
 FIGURES_DIR = "figures"
 
-#: The paper's names of the learners (a lone run folder is labelled with these).
-DISPLAY_NAMES = {
-    "drrql-msav": "D-RR-QL+MSAV",
-    "drrql": "D-RR-QL",
-    "drrql-comm": "D-RR-QL comm.",
-    "centralized": "centralized RR-QL",
-    "team-ql": "Team-QL",
-    "distributed-ql": "D-QL",
-    "coordinated-rl": "C-RL",
-    "hysteretic-ql": "Hysteretic-QL",
-}
-#: Fixed colours of the paper's learners, so exp1 and exp2 figures agree.
-LEARNER_COLOURS = {
-    "drrql-msav": "#1f77b4",
-    "team-ql": "#d62728",
-    "distributed-ql": "#2ca02c",
-    "coordinated-rl": "#9467bd",
-    "drrql": "#ff7f0e",
-    "drrql-comm": "#17becf",
-    "centralized": "#8c564b",
-    "hysteretic-ql": "#e377c2",
-}
 #: Colours for labels beyond those (ablations), in order of first appearance.
 EXTRA_COLOURS = (
     "#7f7f7f",
@@ -115,172 +93,6 @@ SVG_HASHSALT = "drrql"
 LOG_X_RATIO = 100
 #: Above this many evaluation points, a panel's returns are averaged in this many bins.
 RETURN_BINS = 150
-
-
-class ResultsFolderError(ValueError):
-    """The folder is neither an experiment folder nor a run folder, or holds no finished run."""
-
-
-# --------------------------------------------------------------------------- loading
-
-
-@dataclass(frozen=True)
-class Run:
-    """One finished run folder, read."""
-
-    run_id: str
-    path: Path
-    manifest: dict[str, Any]
-    evaluations: list[dict[str, Any]]  # rows of evaluations.csv, typed
-    tip_cells: list[tuple[int, int]]  # (episode, tip cells)
-    label: str
-    preset: str
-    learner: str
-    episodes: int
-    seed: int
-
-
-@dataclass(frozen=True)
-class Group:
-    """The runs (seeds) of one (label, preset, n_e)."""
-
-    label: str
-    preset: str
-    episodes: int
-    runs: tuple[Run, ...]
-
-    @property
-    def key(self) -> tuple[str, str, int]:
-        return (self.label, self.preset, self.episodes)
-
-    @property
-    def learner(self) -> str:
-        return self.runs[0].learner
-
-    @property
-    def exploration(self) -> str | None:
-        return self.runs[0].manifest.get("config", {}).get("learner", {}).get("exploration")
-
-    @property
-    def seeds(self) -> tuple[int, ...]:
-        return tuple(r.seed for r in self.runs)
-
-    @property
-    def policies(self) -> tuple[str, ...]:
-        """The greedy policies evaluated, in order of first appearance."""
-        seen: dict[str, None] = {}
-        for run in self.runs:
-            for row in run.evaluations:
-                seen.setdefault(row["policy"], None)
-        return tuple(seen)
-
-    def name(self) -> str:
-        """``label · preset · n_e 10,000``."""
-        return f"{self.label} · {self.preset} · n_e {self.episodes:,}"
-
-
-@dataclass(frozen=True)
-class Results:
-    """A results folder, read: its groups in the order the experiment lists them."""
-
-    root: Path
-    kind: str  # "experiment" or "run"
-    name: str
-    description: str
-    groups: tuple[Group, ...]
-    missing: tuple[str, ...]  # run ids listed in experiment.json without a finished folder
-
-    @property
-    def runs(self) -> tuple[Run, ...]:
-        return tuple(r for g in self.groups for r in g.runs)
-
-    @property
-    def presets(self) -> tuple[str, ...]:
-        return tuple(dict.fromkeys(g.preset for g in self.groups))
-
-    @property
-    def episode_counts(self) -> tuple[int, ...]:
-        """The distinct n_e, ascending."""
-        return tuple(sorted({g.episodes for g in self.groups}))
-
-
-def folder_kind(directory: Path | str) -> str | None:
-    """The kind of a results folder: "experiment", "run", or None when it is neither."""
-    directory = Path(directory)
-    if (directory / "experiment.json").is_file():
-        return "experiment"
-    if (directory / "manifest.json").is_file():
-        return "run"
-    return None
-
-
-def load_results(directory: Path | str) -> Results:
-    """Read an experiment folder or a run folder (see the module docstring)."""
-    directory = Path(directory)
-    kind = folder_kind(directory)
-    if kind is None:
-        raise ResultsFolderError(
-            f"{directory}: not an experiment folder (no experiment.json) "
-            "nor a run folder (no manifest.json)"
-        )
-    if kind == "run":
-        run = _read_run(directory, None, directory.name)
-        groups = (Group(run.label, run.preset, run.episodes, (run,)),)
-        return Results(directory, "run", directory.name, "", groups, ())
-
-    try:
-        with open(directory / "experiment.json", encoding="utf-8") as fh:
-            spec = json.load(fh)
-        listed = list(spec["runs"])
-    except (ValueError, KeyError, TypeError) as err:
-        raise ResultsFolderError(
-            f"{directory / 'experiment.json'}: not a readable experiment file ({err})"
-        ) from None
-    runs: list[Run] = []
-    missing: list[str] = []
-    for entry in listed:
-        run_dir = directory / "runs" / str(entry["run_id"])
-        if not (run_dir / "manifest.json").is_file():
-            missing.append(str(entry["run_id"]))
-            continue
-        runs.append(_read_run(run_dir, entry, str(entry["run_id"])))
-    if not runs:
-        raise ResultsFolderError(
-            f"{directory}: no finished run yet ({len(listed)} listed in experiment.json)"
-        )
-    by_key: dict[tuple[str, str, int], list[Run]] = {}
-    for run in runs:
-        by_key.setdefault((run.label, run.preset, run.episodes), []).append(run)
-    groups = tuple(
-        Group(label, preset, episodes, tuple(sorted(members, key=lambda r: r.seed)))
-        for (label, preset, episodes), members in by_key.items()
-    )
-    return Results(
-        directory,
-        "experiment",
-        str(spec.get("name", directory.name)),
-        str(spec.get("description", "")),
-        groups,
-        tuple(missing),
-    )
-
-
-def _read_run(run_dir: Path, entry: dict[str, Any] | None, run_id: str) -> Run:
-    try:
-        manifest = read_manifest(run_dir)
-        evaluations = read_evaluations(run_dir)
-        tips = read_tip_cells(run_dir)
-        config = manifest["config"]
-        learner = str(config["learner"]["learner"])
-        episodes = int(config["learner"]["episodes"])
-        seed = int(manifest["seed"])
-    except (OSError, ValueError, KeyError, TypeError) as err:
-        raise ResultsFolderError(f"{run_dir}: not a readable run folder ({err})") from None
-    meta = manifest.get("experiment") or {}
-    entry = entry or {}
-    label = str(meta.get("label") or entry.get("label") or DISPLAY_NAMES.get(learner, learner))
-    preset = str(meta.get("preset") or entry.get("preset") or config.get("preset", "paper"))
-    return Run(run_id, run_dir, manifest, evaluations, tips, label, preset, learner, episodes, seed)
 
 
 # --------------------------------------------------------------------------- aggregation
@@ -397,16 +209,17 @@ def aggregate(
 
 def label_colours(results: Results) -> dict[str, str]:
     """One colour per label. The first label (in the experiment's order) of each of the paper's
-    learners gets that learner's fixed colour (:data:`LEARNER_COLOURS`), so a learner looks the
-    same in exp1 and exp2; any further label gets the next of :data:`EXTRA_COLOURS`."""
+    learners gets that learner's fixed colour (its registry row's ``colour``), so a learner looks
+    the same in exp1 and exp2; any further label gets the next of :data:`EXTRA_COLOURS`."""
     out: dict[str, str] = {}
     learners_done: set[str] = set()
     extra = 0
     for group in results.groups:
         if group.label in out:
             continue
-        if group.learner in LEARNER_COLOURS and group.learner not in learners_done:
-            out[group.label] = LEARNER_COLOURS[group.learner]
+        fixed = registry.colour(group.learner)
+        if fixed is not None and group.learner not in learners_done:
+            out[group.label] = fixed
             learners_done.add(group.learner)
         else:
             out[group.label] = EXTRA_COLOURS[extra % len(EXTRA_COLOURS)]
@@ -623,15 +436,9 @@ def save_figure(fig: Any, path: Path) -> Path:
 
     path = Path(path)
     fmt = path.suffix.lstrip(".").lower()
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     metadata: dict[str, Any] = {"Date": None} if fmt == "svg" else {}
-    try:
-        with matplotlib.rc_context({"svg.hashsalt": SVG_HASHSALT}):
-            fig.savefig(tmp, format=fmt, dpi=130, metadata=metadata)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_path(path) as tmp, matplotlib.rc_context({"svg.hashsalt": SVG_HASHSALT}):
+        fig.savefig(tmp, format=fmt, dpi=130, metadata=metadata)
     return path
 
 

@@ -1,4 +1,4 @@
-"""The training protocol (SPEC §3): ``train(config, seed) -> RunResult``.
+"""The training protocol (docs/spec.md §3): ``train(config, seed) -> RunResult``.
 
 n_e training episodes run in the compiled kernel; from episode ``eval_start`` on, every
 ``eval_every`` episodes, the greedy policies are evaluated without learning — for the D-RR-QL
@@ -23,12 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from .config import ROUND_ROBIN_LEARNERS, RunConfig
+from .config import RunConfig
 from .constants import OUTCOME_NAMES
+from .learners import registry
+from .learners.base import Learner
 from .npzio import load_npz, save_npz
-
-#: Builders of joint-action learners (filled by drrql.learners.baselines): name -> class.
-JOINT_LEARNER_CLASSES: dict[str, Callable[..., Any]] = {}
 
 
 @dataclass
@@ -56,7 +55,7 @@ class RunResult:
     compile_seconds: float = 0.0
     eval_seconds: float = 0.0
     first_train_goal: int = -1  # first training episode (1-based count) whose tip reached the goal
-    learner: Any = None
+    learner: Learner | None = None
 
     def first_goal(self, policy: str) -> Evaluation | None:
         """The first evaluation of ``policy`` that reached the goal."""
@@ -65,21 +64,15 @@ class RunResult:
         )
 
 
-def make_learner(config: RunConfig) -> Any:
-    """A fresh learner for the config."""
-    name = config.learner.learner
-    if name in ROUND_ROBIN_LEARNERS:
-        from .learners.round_robin import RoundRobinLearner
-
-        return RoundRobinLearner(config.task, config.learner)
-    from .learners import baselines  # noqa: F401  (registers the joint learners)
-
-    return JOINT_LEARNER_CLASSES[name](config.task, config.learner)
+def make_learner(config: RunConfig) -> Learner:
+    """A fresh learner for the config: its registry row's class, built with the row's options."""
+    spec = registry.get(config.learner.learner)
+    return spec.load()(config.task, config.learner, **spec.options)
 
 
-def policies_of(learner: Any) -> tuple[str, ...]:
+def policies_of(learner: Learner) -> tuple[str, ...]:
     """The greedy policies a learner is evaluated with."""
-    return getattr(learner, "POLICIES", ("round_robin", "composed"))
+    return tuple(learner.POLICIES)
 
 
 def eval_episodes(config: RunConfig) -> int:

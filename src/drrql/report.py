@@ -30,10 +30,8 @@ fields), so a second report costs nothing.
 
 from __future__ import annotations
 
-import importlib
 import json
 import math
-import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,16 +39,10 @@ from typing import Any
 
 import numpy as np
 
-from .plots import (
-    POLICY_NAMES,
-    Group,
-    Results,
-    figure_paths,
-    iter_figure_links,
-    load_results,
-    make_figures,
-    run_returns,
-)
+from .atomic import atomic_write
+from .learners import registry
+from .plots import POLICY_NAMES, figure_paths, iter_figure_links, make_figures, run_returns
+from .results import Group, Results, load_results
 
 REPORT_NAME = "report.md"
 OPTIMUM_CACHE = "optimum.json"
@@ -65,12 +57,6 @@ PAPER_TIP_CELLS_THEN = 275  # its tip cells by then
 PAPER_EXP1_BASELINE_MAX = 70  # no baseline passes this many tip cells in exp1
 PAPER_EXP2_EPISODES = 1_000_000
 PAPER_EXP2_TIP_CELLS = {"coordinated-rl": 120, "distributed-ql": 92, "team-ql": 74}
-PAPER_NAMES = {
-    "drrql-msav": "D-RR-QL+MSAV",
-    "team-ql": "Team-QL",
-    "distributed-ql": "D-QL",
-    "coordinated-rl": "C-RL",
-}
 
 
 # --------------------------------------------------------------------------- measured numbers
@@ -90,7 +76,7 @@ class RunPolicyNumbers:
 
 
 def run_numbers(run: Any, policy: str) -> RunPolicyNumbers:
-    """:class:`RunPolicyNumbers` of ``run`` (a :class:`drrql.plots.Run`) for ``policy``."""
+    """:class:`RunPolicyNumbers` of ``run`` (a :class:`drrql.results.Run`) for ``policy``."""
     rows = [r for r in run.evaluations if r["policy"] == policy]
     goals = [r for r in rows if r["outcome"] == "goal"]
     first = min((r["episode"] for r in goals), default=None)
@@ -202,15 +188,12 @@ def optimum(
                 cache.setdefault(key, {})[kind] = entry
                 changed = True
     if changed and cache_path is not None:
-        _write_text(cache_path, json.dumps(cache, indent=1, sort_keys=True) + "\n")
+        atomic_write(cache_path, json.dumps(cache, indent=1, sort_keys=True) + "\n")
     return out
 
 
 def _run_search(config: dict[str, Any], kind: str) -> dict[str, Any]:
-    try:
-        search = importlib.import_module(f"{__package__}.search")
-    except ImportError as err:
-        return {"skipped": f"not computed (drrql.search unavailable: {err})"}
+    from . import search
     from .config import RunConfig
     from .errors import ConfigError
 
@@ -465,7 +448,7 @@ def claims_rows(results: Results, optima: dict[str, dict[str, Any]]) -> list[lis
         )
         rows.append(
             [
-                f"exp2, {PAPER_EXP2_EPISODES:,} episodes (ε-greedy): {PAPER_NAMES[learner]} tip cells at the end",
+                f"exp2, {PAPER_EXP2_EPISODES:,} episodes (ε-greedy): {registry.display_name(learner)} tip cells at the end",
                 f"≈ {cells}",
                 ours,
             ]
@@ -747,7 +730,7 @@ def write_report(
     """Write ``DIR/report.md`` (atomically) from the result files of ``directory``.
 
     Draws the figures first when any is missing (``make_missing_figures``). ``search`` as in
-    :func:`optimum`. Raises :class:`drrql.plots.ResultsFolderError` before writing anything when
+    :func:`optimum`. Raises :class:`drrql.results.ResultsFolderError` before writing anything when
     ``directory`` is not a results folder.
     """
     if search not in SEARCH_MODES:
@@ -761,18 +744,5 @@ def write_report(
     optima = optimum(results, search, directory / OPTIMUM_CACHE)
     text = render_report(results, optima, list(iter_figure_links(directory)))
     path = directory / REPORT_NAME
-    _write_text(path, text)
+    atomic_write(path, text)
     return path
-
-
-def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()

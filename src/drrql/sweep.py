@@ -39,8 +39,10 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from .config import PRESETS, RunConfig, learner_names
+from .atomic import atomic_write
+from .config import PRESETS, RunConfig
 from .errors import ConfigError
+from .learners.registry import learner_names
 
 TOP_KEYS = {"name", "description", "seeds", "episodes", "presets", "overrides", "case"}
 CASE_KEYS = {"learner", "label", "presets", "episodes", "overrides"}
@@ -331,9 +333,7 @@ def _write_experiment_json(out: Path, experiment: Experiment) -> None:
             "out",
             f"{out} holds another experiment (its experiment.json differs); choose another --out",
         )
-    tmp = out / f".experiment.json.tmp-{os.getpid()}"
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    atomic_write(path, text)
 
 
 def _run_on_pool(todo, out, name, workers, checkpoint_every, finished) -> None:

@@ -1,28 +1,35 @@
-"""MSAV — Modular State-Action Vetoes (paper Eq. 6; Fernandez-Gauna et al. 2015, ref. [8]).
+"""MSAV — Modular State-Action Vetoes (paper Eq. 6; docs/spec.md §2.3).
 
-Each robot has three veto modules, each keyed by its own small state subspace and the action
-(SPEC §2), and fed by the decomposed UTS signals R_c^U of the classes it watches:
+Each robot has veto modules, each keyed by its own small state subspace and the action, and fed
+by the decomposed UTS signals R_c^U of the violation classes it watches. The modules are the rows
+of :data:`MODULES`:
 
-| module    | key                                                       | fed by                      |
-|-----------|-----------------------------------------------------------|-----------------------------|
-| stretch   | offsets predecessor − robot and successor − robot          | overstretch                 |
-| collision | the four obstacle flags                                   | collision, hose_crossing    |
-| bounds    | the robot's absolute cell                                 | out_of_bounds               |
+| module    | key                                                 | fed by                   |
+|-----------|-----------------------------------------------------|--------------------------|
+| stretch   | offsets predecessor − robot and successor − robot    | overstretch              |
+| collision | the four obstacle flags                             | collision, hose_crossing |
+| bounds    | the robot's absolute cell                           | out_of_bounds            |
 
 Key spaces: stretch (D + 1)·D keys (digit of the predecessor offset × (D + 1) + digit of the
-successor offset, D = "no successor" for the tip); collision 16; bounds (2w + 1)(2h + 1); the
-three are laid end to end in one (N, keys, 5) array of failures and one of tries.
+successor offset, D = "no successor" for the tip); collision 2^4 (one bit per flag); bounds
+(2w + 1)(2h + 1). They are laid end to end in one (N, keys, 5) array of failures and one of
+tries; module m's keys start at ``base[m]`` (:func:`module_bases`), and :func:`key_layout` is
+saved with the tables so that a file records which key is which.
 
 When a robot's own move ends in a UTS, every module fed by a violated class counts a failure of
 (its key before the move, the commanded action); every move counts a try. A pair is vetoed once
 it has failed and its failure rate reaches ``threshold`` (0 = at the first failure, which is proof
 in the deterministic task) [ours]. ``none`` is never vetoed: a robot that does not move breaks
 nothing. The arrays are dense per robot (small: 2,827 keys × 5 actions on the paper's task).
+
+Adding a module: one row of :data:`MODULES` (name, the classes that feed it, its key-space size)
+and one key function, called in :func:`module_keys` at the row's position.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import numpy as np
 from numba import njit
@@ -30,6 +37,7 @@ from numba import njit
 from .constants import (
     COLLISION_BIT,
     HOSE_CROSSING_BIT,
+    MOVES,
     N_ACTIONS,
     NONE,
     OUT_OF_BOUNDS_BIT,
@@ -37,46 +45,86 @@ from .constants import (
 )
 from .rules import offset_index
 
-MODULE_NAMES = ("stretch", "collision", "bounds")
-#: The violation bits that feed each module, in MODULE_NAMES order.
 ALL_ACTIONS = (1 << N_ACTIONS) - 1
+#: Keys of the collision module: one bit per obstacle flag.
+N_FLAG_KEYS = 1 << len(MOVES)
+
+
+class VetoModule(NamedTuple):
+    """One veto module: its name, the violation bits that feed it, its key-space size."""
+
+    name: str
+    feeds: int  # bitmask of the violation classes whose signal the module consumes
+    size: Callable[[Any], int]  # task -> number of keys
+
+
+MODULES: tuple[VetoModule, ...] = (
+    VetoModule("stretch", OVERSTRETCH_BIT, lambda task: (task.n_offsets + 1) * task.n_offsets),
+    VetoModule("collision", COLLISION_BIT | HOSE_CROSSING_BIT, lambda task: N_FLAG_KEYS),
+    VetoModule(
+        "bounds",
+        OUT_OF_BOUNDS_BIT,
+        lambda task: (2 * task.half_width + 1) * (2 * task.half_height + 1),
+    ),
+)
+MODULE_NAMES = tuple(m.name for m in MODULES)
+N_MODULES = len(MODULES)
+#: The feeding bits of each module, in MODULES order (a kernel-friendly array).
+MODULE_FEEDS = np.array([m.feeds for m in MODULES], dtype=np.int64)
 
 
 class Vetoes(NamedTuple):
-    """Failure and try counts of all three modules of every robot: (N, K, 5) int32 each.
-
-    The modules' key spaces are laid end to end along axis 1: stretch keys first, then the
-    16 collision keys (from :func:`collision_base`), then the cells (from :func:`bounds_base`).
-    """
+    """Failure and try counts of every module of every robot: (N, K, 5) int32 each, with the
+    first key of each module in ``base`` ((modules,) int64)."""
 
     fails: np.ndarray
     tries: np.ndarray
+    base: np.ndarray
 
 
-def module_sizes(task) -> tuple[int, int, int]:
-    """Key-space sizes of the stretch, collision and bounds modules for a HoseTask."""
-    d = task.n_offsets
-    return (d + 1) * d, 16, (2 * task.half_width + 1) * (2 * task.half_height + 1)
+def module_sizes(task) -> tuple[int, ...]:
+    """Key-space sizes of the modules (MODULES order) for a HoseTask."""
+    return tuple(int(m.size(task)) for m in MODULES)
+
+
+def module_bases(task) -> np.ndarray:
+    """The first key of each module: the modules are laid end to end."""
+    return np.cumsum((0, *module_sizes(task)[:-1]), dtype=np.int64)
+
+
+def key_layout(task) -> dict[str, np.ndarray]:
+    """What the saved veto arrays' key axis holds: module names, their first keys and sizes."""
+    return {
+        "veto_layout.names": np.array(MODULE_NAMES),
+        "veto_layout.base": module_bases(task),
+        "veto_layout.size": np.array(module_sizes(task), dtype=np.int64),
+    }
+
+
+def check_key_layout(task, arrays) -> None:
+    """Refuse saved vetoes whose key layout differs from this task's (format 1 files have none
+    saved: they were written with the three modules above in this order)."""
+    if "veto_layout.names" not in arrays:
+        return
+    want = key_layout(task)
+    for name, value in want.items():
+        if not np.array_equal(np.asarray(arrays[name]), value):
+            raise ValueError(f"{name}: the saved veto key layout differs from this task's")
 
 
 def new_vetoes(task) -> Vetoes:
     """Empty modules for every robot of ``task`` (a HoseTask)."""
     shape = (task.n_robots, sum(module_sizes(task)), N_ACTIONS)
-    return Vetoes(np.zeros(shape, dtype=np.int32), np.zeros(shape, dtype=np.int32))
+    return Vetoes(
+        np.zeros(shape, dtype=np.int32), np.zeros(shape, dtype=np.int32), module_bases(task)
+    )
+
+
+# --------------------------------------------------------------------------- the key functions
 
 
 @njit(cache=True, inline="always")
-def collision_base(lay) -> int:
-    return (lay.n_offsets + 1) * lay.n_offsets
-
-
-@njit(cache=True, inline="always")
-def bounds_base(lay) -> int:
-    return collision_base(lay) + 16
-
-
-@njit(cache=True, inline="always")
-def stretch_key(verts, robot, lay, disc_index) -> int:
+def stretch_key(verts, robot, flags, lay, disc_index) -> int:
     """Digit of V_{r−1} − V_r times (D + 1) plus digit of V_{r+1} − V_r (D for the tip)."""
     v = robot + 1
     pred = offset_index(
@@ -92,19 +140,31 @@ def stretch_key(verts, robot, lay, disc_index) -> int:
 
 
 @njit(cache=True, inline="always")
-def collision_key(flags, lay) -> int:
-    """The four obstacle flags as a number 0 … 15, after the stretch keys."""
-    return collision_base(lay) + flags
+def collision_key(verts, robot, flags, lay, disc_index) -> int:
+    """The four obstacle flags as a number 0 … 15."""
+    return flags
 
 
 @njit(cache=True, inline="always")
-def bounds_key(verts, robot, lay) -> int:
-    """Row-major index of the robot's absolute cell, after the collision keys."""
+def bounds_key(verts, robot, flags, lay, disc_index) -> int:
+    """Row-major index of the robot's absolute cell."""
     v = robot + 1
-    cell = (
+    return (
         (verts[v, 0] + lay.half_width) * (2 * lay.half_height + 1) + verts[v, 1] + lay.half_height
     )
-    return bounds_base(lay) + cell
+
+
+@njit(cache=True, inline="always")
+def module_keys(verts, robot, flags, lay, disc_index, base):
+    """The global key of each module (MODULES order) for robot in ``verts``, as a tuple."""
+    return (
+        base[0] + stretch_key(verts, robot, flags, lay, disc_index),
+        base[1] + collision_key(verts, robot, flags, lay, disc_index),
+        base[2] + bounds_key(verts, robot, flags, lay, disc_index),
+    )
+
+
+# --------------------------------------------------------------------------- the veto rule
 
 
 @njit(cache=True, inline="always")
@@ -114,46 +174,43 @@ def _vetoed(fails, tries, robot, key, a, threshold) -> bool:
 
 
 @njit(cache=True)
-def allowed_actions(fails, tries, robot, verts, flags, lay, disc_index, threshold) -> int:
+def allowed_actions(fails, tries, base, robot, verts, flags, lay, disc_index, threshold) -> int:
     """Bit mask of the actions no module of robot vetoes in state ``verts`` (``none`` always)."""
-    sk = stretch_key(verts, robot, lay, disc_index)
-    ck = collision_key(flags, lay)
-    bk = bounds_key(verts, robot, lay)
+    keys = module_keys(verts, robot, flags, lay, disc_index, base)
     allowed = 1 << NONE
     for a in range(NONE):
-        if not (
-            _vetoed(fails, tries, robot, sk, a, threshold)
-            or _vetoed(fails, tries, robot, ck, a, threshold)
-            or _vetoed(fails, tries, robot, bk, a, threshold)
-        ):
+        vetoed = False
+        for m in range(len(keys)):
+            if _vetoed(fails, tries, robot, keys[m], a, threshold):
+                vetoed = True
+                break
+        if not vetoed:
             allowed |= 1 << a
     return allowed
 
 
 @njit(cache=True)
-def record(fails, tries, robot, verts, flags, lay, disc_index, action, bits) -> None:
+def record(fails, tries, base, robot, verts, flags, lay, disc_index, action, bits) -> None:
     """After robot's move from ``verts``: a try of (key, action) in each module, and a failure in
     each module fed by a violated class. ``none`` is never counted (never vetoed)."""
     if action == NONE:
         return
-    sk = stretch_key(verts, robot, lay, disc_index)
-    ck = collision_key(flags, lay)
-    bk = bounds_key(verts, robot, lay)
-    tries[robot, sk, action] += 1
-    tries[robot, ck, action] += 1
-    tries[robot, bk, action] += 1
-    if bits & OVERSTRETCH_BIT:
-        fails[robot, sk, action] += 1
-    if bits & (COLLISION_BIT | HOSE_CROSSING_BIT):
-        fails[robot, ck, action] += 1
-    if bits & OUT_OF_BOUNDS_BIT:
-        fails[robot, bk, action] += 1
+    keys = module_keys(verts, robot, flags, lay, disc_index, base)
+    for m in range(len(keys)):
+        tries[robot, keys[m], action] += 1
+        if bits & MODULE_FEEDS[m]:
+            fails[robot, keys[m], action] += 1
+
+
+def vetoed_pairs(vetoes: Vetoes, threshold: float) -> np.ndarray:
+    """(N, K, 5) bool: the pairs the rule vetoes."""
+    return (vetoes.fails > 0) & (vetoes.fails >= threshold * vetoes.tries)
 
 
 def count_vetoes(vetoes: Vetoes, task, threshold: float) -> dict[str, int]:
     """Number of vetoed (key, action) pairs per module, all robots together."""
-    vetoed = (vetoes.fails > 0) & (vetoes.fails >= threshold * vetoes.tries)
-    bounds = np.cumsum((0, *module_sizes(task)))
+    vetoed = vetoed_pairs(vetoes, threshold)
+    ends = np.cumsum((0, *module_sizes(task)))
     return {
-        name: int(vetoed[:, bounds[m] : bounds[m + 1]].sum()) for m, name in enumerate(MODULE_NAMES)
+        name: int(vetoed[:, ends[m] : ends[m + 1]].sum()) for m, name in enumerate(MODULE_NAMES)
     }

@@ -25,6 +25,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from ..atomic import atomic_write
 from ..config import RunConfig
 
 
@@ -78,9 +79,7 @@ def run(out: Path, seeds: int = 3, episodes: int = 150, grid_episodes: int = 600
         ("transfer.json", json.dumps(data, indent=2) + "\n"),
         ("transfer.md", markdown(data)),
     ):
-        tmp = out / f".{name}.tmp-{os.getpid()}"
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, out / name)  # atomic: a file that exists is complete
+        atomic_write(out / name, text)  # a file that exists is complete
     return data
 
 

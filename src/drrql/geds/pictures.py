@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_path
 from ..constants import ACTION_NAMES, OK, OUTCOME_NAMES
 from .env import GedsHoseWorld
 from .readout import draw
@@ -33,17 +34,6 @@ def _frame(world: GedsHoseWorld, title: str, dpi: int) -> np.ndarray:
     return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
 
 
-def _atomic(path: Path, write) -> Path:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
-
-
 def save_png(
     world: GedsHoseWorld, path: str | os.PathLike[str], title: str = "GEDS hose", dpi: int = 100
 ) -> Path:
@@ -51,7 +41,9 @@ def save_png(
     from PIL import Image
 
     image = Image.fromarray(_frame(world, title, dpi))
-    return _atomic(Path(path), lambda tmp: image.save(tmp, format="PNG"))
+    with atomic_path(path) as tmp:
+        image.save(tmp, format="PNG")
+    return Path(path)
 
 
 def save_episode_gif(
@@ -86,9 +78,8 @@ def save_episode_gif(
     durations = [int(1000 / fps)] * len(images)
     durations[-1] = max(1000, 3 * durations[-1])  # hold the outcome
 
-    def write(tmp: Path) -> None:
+    with atomic_path(path) as tmp:
         images[0].save(
             tmp, format="GIF", save_all=True, append_images=images[1:], duration=durations, loop=0
         )
-
-    return _atomic(Path(path), write)
+    return Path(path)

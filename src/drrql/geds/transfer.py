@@ -1,11 +1,11 @@
 """Learning on the GEDS hose, from scratch or from tables and vetoes transferred from the grid.
 
 :func:`train_on_geds` runs the communication-free D-RR-QL (+MSAV) update of
-:func:`drrql.learners.round_robin.train_episodes` — the N-step target of Eq. 12 (or the authors'
+:func:`drrql.learners.round_robin.kernel.train_episode` — the N-step target of Eq. 12 (or the authors'
 departures, as the config says), Safe Soft-Max over the non-vetoed actions, the veto records —
 over :class:`~drrql.geds.env.GedsHoseWorld`, with the very arrays of a
 :class:`~drrql.learners.round_robin.RoundRobinLearner` and its numba helper kernels
-(``row_of``, ``safe_actions``, ``select``, ``td_update``, ``record``, ``record_model`` …).
+(``row_of``, ``safe_actions``, ``select``, ``td_update``, ``open_cycle``, ``record`` …).
 
 The loop is Python, one iteration per local move: the physics (a quasi-static Newton solve and
 the strain and crossing read-outs, ≈ 2 ms per move) dominates the few microseconds of kernel
@@ -13,7 +13,8 @@ dispatch, so a compiled loop would not buy anything here. Its per-move bookkeepi
 cycles, the terminal updates) mirrors the body of ``train_episodes`` on purpose: factoring it into
 shared numba functions was tried and measured 25 % slower on the grid (430 k vs 572 k local
 moves/s, identical results), since the call or IR inlining of a function with ~30 array arguments
-costs more than a grid move. Keep the two in step; the transfer tests exercise this one.
+costs more than a grid move. The two are kept in step by a parity test that drives this loop over
+the grid's own rules and compares every array with the compiled loop's.
 
 ``init_from``: a grid run folder written by ``drrql train``; its ``tables.npz`` is loaded with
 :meth:`RoundRobinLearner.load_state_arrays` (Q tables, obstacle flags, model, vetoes) and its
@@ -34,49 +35,37 @@ import numpy as np
 from ..config import RunConfig
 from ..constants import GOAL, OK, OUTCOME_NAMES
 from ..explore import is_greedy, max_allowed, schedule, select
-from ..learners.common import FIRST_TRAIN_GOAL, LOCAL_MOVES, TRAIN_GOALS, mark_tip
-from ..learners.round_robin import (
+from ..learners.base import FIRST_TRAIN_GOAL, LOCAL_MOVES, TRAIN_GOALS, mark_tip
+from ..learners.round_robin import RoundRobinLearner
+from ..learners.round_robin.kernel import (
     COMMUNICATION_FREE,
     UTS_CODE,
-    RoundRobinLearner,
+    close_cycles_at_end,
     greedy_action,
+    note_goal,
+    open_cycle,
     record_model,
     row_of,
     safe_actions,
     td_update,
 )
 from ..npzio import load_npz
-from ..protocol import Evaluation
+from ..protocol import Evaluation, RunResult
 from ..rules import encode_state, slip_action
-from ..vetoes import record
+from ..vetoes import record, vetoed_pairs
 from .env import GedsHoseWorld
 
 
 @dataclass
-class GedsRunResult:
-    """A GEDS run: fits :func:`drrql.results.write_run` (same fields as a RunResult, plus more)."""
+class GedsRunResult(RunResult):
+    """A GEDS run: a :class:`~drrql.protocol.RunResult` plus what the transfer study records."""
 
-    config: RunConfig
-    seed: int
-    evaluations: list[Evaluation] = field(default_factory=list)
-    tip_cells: list[tuple[int, int]] = field(default_factory=list)
-    local_moves: int = 0
-    train_seconds: float = 0.0
-    compile_seconds: float = 0.0
-    eval_seconds: float = 0.0
-    first_train_goal: int = -1
-    learner: Any = None
     init_from: str | None = None
     relearned_vetoes: int = 0  # (module key, action) pairs newly vetoed on GEDS
     vetoes_at_start: int = 0
     simulated_seconds: float = 0.0  # training moves × nominal settle time (or dynamic time)
     wall_seconds: float = 0.0
     outcomes: dict[str, int] = field(default_factory=dict)  # training move outcomes
-
-    def first_goal(self, policy: str) -> Evaluation | None:
-        return next(
-            (e for e in self.evaluations if e.policy == policy and e.outcome == "goal"), None
-        )
 
     @property
     def first_goal_episode(self) -> int | None:
@@ -105,8 +94,7 @@ class GedsRunResult:
 
 
 def _vetoed(learner: RoundRobinLearner) -> np.ndarray:
-    v, thr = learner.vetoes, learner.cfg.veto_threshold
-    return (v.fails > 0) & (v.fails >= thr * v.tries)
+    return vetoed_pairs(learner.vetoes, learner.cfg.veto_threshold)
 
 
 def load_grid_tables(learner: RoundRobinLearner, run_dir: str | Path) -> None:
@@ -126,7 +114,7 @@ def evaluate_geds(
     learner: RoundRobinLearner, world: GedsHoseWorld, max_cycles: int, rng: np.random.Generator
 ) -> tuple[float, int, int]:
     """One greedy round-robin episode on GEDS without learning: (return, outcome, local moves)."""
-    task, t, p = learner.task, learner.table, learner.params
+    task, t, p, v = learner.task, learner.table, learner.params, learner.vetoes
     lay, disc_index = task.layout, task.disc_index
     world.reset()
     scratch = np.empty_like(world.verts)
@@ -135,8 +123,8 @@ def evaluate_geds(
         i = step % task.n_robots
         code = encode_state(world.verts, lay, disc_index)
         action = greedy_action(
-            t.keys, t.rowmap, t["q"], t["flags"], learner.vetoes.fails, learner.vetoes.tries, p,
-            world.verts, code, i, lay, disc_index, scratch, rng,
+            t.keys, t.rowmap, t["q"], t["flags"], v.fails, v.tries, v.base, p, world.verts, code,
+            i, lay, disc_index, scratch, rng,
         )  # fmt: skip
         outcome, _, reward = world.local_move(i, int(slip_action(action, lay, rng)))
         ret += discount * reward
@@ -149,13 +137,13 @@ def evaluate_geds(
 
 
 def _train_episode(learner, world, episode, rng, outcomes) -> None:
-    """One communication-free training episode on GEDS (mirrors ``train_episodes``)."""
+    """One communication-free training episode on GEDS (mirrors the kernel's ``train_episode``)."""
     task, t, p = learner.task, learner.table, learner.params
     lay, disc_index = task.layout, task.disc_index
     keys, rowmap, size = t.keys, t.rowmap, t.size
     q, flags = t["q"], t["flags"]
     mn, mc, mr = t["model_next"], t["model_count"], t["model_reward"]
-    vf, vt = learner.vetoes.fails, learner.vetoes.tries
+    vf, vt, vb = learner.vetoes
     tp, te, tl = learner.trace_pair, learner.trace_e, learner.trace_len
     counters, tip_seen = learner.counters, learner.tip_seen
     n = task.n_robots
@@ -164,21 +152,19 @@ def _train_episode(learner, world, episode, rng, outcomes) -> None:
     verts = world.verts
     scratch = np.empty_like(verts)
     code = encode_state(verts, lay, disc_index)
-    pend_row = np.full(n, -1, dtype=np.int64)
-    pend_action = np.zeros(n, dtype=np.int64)
-    pend_return = np.zeros(n)
-    pend_discount = np.ones(n)
-    pend_after_row = np.full(n, -1, dtype=np.int64)
+    pend = learner.pending
+    pend.row[:] = -1
+    pend.after_row[:] = -1
     tl[:] = 0
     mark_tip(verts, lay, tip_seen, counters)
     terminal = False
     for step in range(task.max_cycles * n):
         i = step % n
         row = row_of(keys, rowmap, size, flags, p.variant, verts, code, i, lay, scratch)
-        allowed = safe_actions(vf, vt, p, verts, i, flags[i, row], lay, disc_index)
-        if pend_row[i] >= 0:
-            target = pend_return[i] + p.bootstrap_discount * max_allowed(q[i, row], allowed)
-            td_update(q, i, pend_row[i], pend_action[i], target, p, tp, te, tl)
+        allowed = safe_actions(vf, vt, vb, p, verts, i, flags[i, row], lay, disc_index)
+        if pend.row[i] >= 0:
+            target = pend.ret[i] + p.bootstrap_discount * max_allowed(q[i, row], allowed)
+            td_update(q, i, pend.row[i], pend.action[i], target, p, tp, te, tl)
         action = select(q[i, row], allowed, p.exploration, temperature, rng, p.lowest_ties)
         if p.lam > 0.0 and p.watkins and not is_greedy(q[i, row], allowed, action):
             tl[i] = 0
@@ -188,43 +174,31 @@ def _train_episode(learner, world, episode, rng, outcomes) -> None:
         outcomes[OUTCOME_NAMES[outcome]] = outcomes.get(OUTCOME_NAMES[outcome], 0) + 1
         counters[LOCAL_MOVES] += 1
         if p.vetoes:
-            record(vf, vt, i, before, flags[i, row], lay, disc_index, action, bits)
+            record(vf, vt, vb, i, before, flags[i, row], lay, disc_index, action, bits)
         next_code = UTS_CODE if bits else encode_state(verts, lay, disc_index)
         record_model(mn, mc, mr, i, row, action, next_code, reward)
-        pend_row[i], pend_action[i], pend_return[i], pend_discount[i] = row, action, 0.0, 1.0
-        for j in range(n):
-            if pend_row[j] >= 0:
-                pend_return[j] += pend_discount[j] * reward
-                pend_discount[j] *= p.gamma
+        open_cycle(pend, i, row, action, reward, p.gamma)
         learn = p.update_on_failure or reward >= 0.0
         if outcome != OK:
             terminal = True
             if outcome == GOAL:
-                counters[TRAIN_GOALS] += 1
-                if counters[FIRST_TRAIN_GOAL] < 0:
-                    counters[FIRST_TRAIN_GOAL] = episode
+                note_goal(episode, counters)
                 mark_tip(verts, lay, tip_seen, counters)
-                pend_after_row[i] = -1
+                pend.after_row[i] = -1
             if learn:
-                for j in range(n):
-                    if pend_row[j] < 0:
-                        continue
-                    target = pend_return[j]
-                    if outcome == GOAL and p.goal_bootstrap and pend_after_row[j] >= 0:
-                        target += p.gamma * q[j, pend_after_row[j]].max()
-                    td_update(q, j, pend_row[j], pend_action[j], target, p, tp, te, tl)
+                close_cycles_at_end(outcome, q, pend, p, tp, te, tl)
             break
         if p.goal_bootstrap:
-            pend_after_row[i] = row_of(
+            pend.after_row[i] = row_of(
                 keys, rowmap, size, flags, p.variant, verts, next_code, i, lay, scratch
             )
         code = next_code
         mark_tip(verts, lay, tip_seen, counters)
-    if not terminal and pend_row[0] >= 0:
+    if not terminal and pend.row[0] >= 0:
         row = row_of(keys, rowmap, size, flags, p.variant, verts, code, 0, lay, scratch)
-        allowed = safe_actions(vf, vt, p, verts, 0, flags[0, row], lay, disc_index)
-        target = pend_return[0] + p.bootstrap_discount * max_allowed(q[0, row], allowed)
-        td_update(q, 0, pend_row[0], pend_action[0], target, p, tp, te, tl)
+        allowed = safe_actions(vf, vt, vb, p, verts, 0, flags[0, row], lay, disc_index)
+        target = pend.ret[0] + p.bootstrap_discount * max_allowed(q[0, row], allowed)
+        td_update(q, 0, pend.row[0], pend.action[0], target, p, tp, te, tl)
     world.reset()
 
 

@@ -1,4 +1,5 @@
-"""Joint-policy composition from D-RR-QL tables by greedy message passing (paper Eq. 14–15).
+"""Joint-policy composition from D-RR-QL tables by greedy message passing (paper Eq. 14–15;
+docs/spec.md §2.5).
 
 Robot δ(1) picks a_1 = argmax_{a∈A^e} Q_1(s_0, a) and sends the predicted next states with their
 probabilities under its learned model P̂_1(s_0, a_1, ·) to δ(2), which picks
@@ -20,9 +21,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .constants import N_ACTIONS, NONE, OK
-from .learners.round_robin import UTS_CODE, key_of, owner_of, safe_actions
-from .rules import (
+from ...constants import N_ACTIONS, NONE, OK
+from ...rules import (
     copy_vertices,
     decode_state_into,
     encode_state,
@@ -31,7 +31,8 @@ from .rules import (
     reward_of,
     slip_action,
 )
-from .tables import find_row
+from ...tables import find_row
+from .kernel import UTS_CODE, key_of, owner_of, safe_actions
 
 MAX_MESSAGE = 1 << 15
 
@@ -52,12 +53,16 @@ def _add_entry(codes, probs, terminal, m, code, prob, is_terminal):
 
 
 @njit(cache=True)
-def composed_actions(
-    lay, disc, disc_index, p, code0, keys, rowmap, q, flags, model_next, model_count, model_reward,
-    veto_fails, veto_tries, actions, buffers,
-):  # fmt: skip
-    """Fill ``actions`` (N,) with the composed joint action at state ``code0`` (Eq. 15)."""
+def composed_actions(lay, disc, disc_index, p, code0, arrays, actions, buffers):
+    """Fill ``actions`` (N,) with the composed joint action at state ``code0`` (Eq. 15);
+    ``arrays``: the learner's :class:`~.kernel.RRArrays`."""
     codes, probs, terminal, codes2, probs2, terminal2, rows, verts, scratch = buffers
+    q, flags = arrays.q, arrays.flags
+    model_next, model_count, model_reward = (
+        arrays.model_next,
+        arrays.model_count,
+        arrays.model_reward,
+    )
     n = lay.n_robots
     m = 1
     codes[0] = code0
@@ -75,11 +80,19 @@ def composed_actions(
                 continue
             live += 1
             decode_state_into(codes[j], lay, disc, verts)
-            row = find_row(keys, rowmap, owner, key_of(p.variant, codes[j], i, n))
+            row = find_row(arrays.keys, arrays.rowmap, owner, key_of(p.variant, codes[j], i, n))
             rows[j] = row
             robot_flags = flags[owner, row] if row >= 0 else obstacle_flags(verts, i, lay, scratch)
             allowed &= safe_actions(
-                veto_fails, veto_tries, p, verts, i, robot_flags, lay, disc_index
+                arrays.veto_fails,
+                arrays.veto_tries,
+                arrays.veto_base,
+                p,
+                verts,
+                i,
+                robot_flags,
+                lay,
+                disc_index,
             )
             if row >= 0:
                 for a in range(N_ACTIONS):
@@ -131,10 +144,7 @@ def message_buffers(task) -> tuple:
 
 
 @njit(cache=True)
-def evaluate_composed(
-    lay, disc, disc_index, start, p, max_steps, rng, keys, rowmap, q, flags, model_next, model_count,
-    model_reward, veto_fails, veto_tries, buffers,
-):  # fmt: skip
+def evaluate_composed(lay, disc, disc_index, start, p, max_steps, rng, arrays, buffers):
     """One episode of the composed joint policy: (return Σ γ^{N·j} r_j, outcome, joint steps)."""
     n = lay.n_robots
     verts = start.copy()
@@ -148,10 +158,7 @@ def evaluate_composed(
     steps = 0
     for _ in range(max_steps):
         code = encode_state(verts, lay, disc_index)
-        composed_actions(
-            lay, disc, disc_index, p, code, keys, rowmap, q, flags, model_next, model_count, model_reward,
-            veto_fails, veto_tries, actions, buffers,
-        )  # fmt: skip
+        composed_actions(lay, disc, disc_index, p, code, arrays, actions, buffers)
         for r in range(n):
             executed[r] = slip_action(actions[r], lay, rng)
         outcome, bits = joint_move_into(verts, executed, lay, new)
