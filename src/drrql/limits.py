@@ -69,7 +69,7 @@ from numba import njit, prange
 
 from . import rules
 from .constants import ACTION_NAMES, GOAL, N_ACTIONS, OK
-from .search import _EMPTY, _grown, _slot_of, joint_actions
+from .search import joint_actions
 from .task import HoseTask
 
 #: Largest dense node index (bytes) kept as an array; above it the index is a hash set.
@@ -86,6 +86,8 @@ _UNSEEN = -1  # index value of a node not reached yet
 _GOAL = -1  # successor marker: the move reaches the goal (value 1)
 _FAIL = -2  # successor marker: the move violates a rule (value 0)
 _CUT = -3  # successor marker: a node first reached at depth H (value V_0 = 0)
+_EMPTY = np.int64(-1)  # hash-set key of a free slot
+_FIBONACCI = np.uint64(11400714819323198485)  # 2^64 / golden ratio
 
 
 class MemoryBudgetError(RuntimeError):
@@ -145,6 +147,35 @@ class LimitResult:
 
 
 # --------------------------------------------------------------------------- reachability
+
+
+# The node index when it is not dense: a power-of-two open-addressing table (keys int64, values
+# int32), linear probing, load kept ≤ 1/2 by doubling inside the kernel.
+
+
+@njit(cache=True, inline="always")
+def _slot_of(keys, key):
+    """The slot holding ``key``, or the free slot where it would go."""
+    mask = keys.shape[0] - 1
+    h = np.uint64(key) * _FIBONACCI
+    h ^= h >> np.uint64(32)
+    slot = np.int64(h & np.uint64(mask))
+    while keys[slot] != key and keys[slot] != _EMPTY:
+        slot = (slot + 1) & mask
+    return slot
+
+
+@njit(cache=True)
+def _grown(keys, vals):
+    """The table rehashed into twice as many slots."""
+    new_keys = np.full(2 * keys.shape[0], _EMPTY, dtype=np.int64)
+    new_vals = np.empty(2 * keys.shape[0], dtype=vals.dtype)
+    for s in range(keys.shape[0]):
+        if keys[s] != _EMPTY:
+            t = _slot_of(new_keys, keys[s])
+            new_keys[t] = keys[s]
+            new_vals[t] = vals[s]
+    return new_keys, new_vals
 
 
 @njit(cache=True, inline="always")
