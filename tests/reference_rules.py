@@ -1,6 +1,6 @@
 """Slow, independent pure-Python reference of the hose-task rules.
 
-Derived only from SPEC.md section 1 ("The hose task (line-segment model)").  It is meant to be
+Derived only from the specification's section 1 (docs/spec.md §1) ("The hose task (line-segment model)").  It is meant to be
 read next to the spec; every check quotes the sentence it implements.  All geometry is exact:
 cell centres are integer points, orientation tests are integer cross products, and the only
 non-integer quantity (the max segment length L) is turned into an exact Fraction.

@@ -11,6 +11,7 @@ from drrql.config import RunConfig
 from drrql.geds.transfer import train_on_geds
 from drrql.protocol import train
 from drrql.results import read_evaluations, write_run
+from drrql.vetoes import vetoed_pairs
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +29,10 @@ def test_from_scratch(grid_run):
     assert [e.episode for e in r.evaluations] == [0, 2, 4]
     assert r.vetoes_at_start == 0
     assert r.local_moves > 0 and r.simulated_seconds == pytest.approx(r.local_moves * 1.0)
-    assert r.relearned_vetoes >= 0 and r.wall_seconds > 0
+    vetoed_now = int(vetoed_pairs(r.learner.vetoes, cfg.learner.veto_threshold).sum())
+    failures = sum(count for name, count in r.outcomes.items() if name not in ("ok", "goal"))
+    assert r.relearned_vetoes == vetoed_now and (failures == 0) == (vetoed_now == 0)
+    assert r.wall_seconds > 0
 
 
 def test_transfer_loads_tables_and_vetoes(grid_run):

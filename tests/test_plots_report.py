@@ -18,6 +18,7 @@ from drrql.cli import main
 from drrql.config import RunConfig
 from drrql.learners import registry
 from drrql.protocol import train
+from drrql.report import numbers as report_numbers
 from drrql.results import write_run
 
 TINY = {
@@ -339,7 +340,7 @@ def test_report_numbers_match_the_csvs(fresh):
     # environment: the sums and maxima over the manifests
     manifests = [json.loads((fresh / "runs" / r[0] / "manifest.json").read_text()) for r in RUNS]
     wall = sum(m["wall_seconds"] for m in manifests)
-    assert f"total wall time (sum over runs): {report._duration(wall)}" in text
+    assert f"total wall time (sum over runs): {report_numbers.duration(wall)}" in text
     peak = max(m["peak_memory_mb"] for m in manifests)
     assert f"peak memory over runs: {peak:,.0f} MB" in text
     assert f"numba {manifests[0]['numba']}" in text

@@ -1,4 +1,4 @@
-"""Hand-worked cases of the rules (SPEC.md section 1), checked on the pure-Python reference
+"""Hand-worked cases of the rules (docs/spec.md §1.3), checked on the pure-Python reference
 (tests/reference_rules.py) and on the compiled kernel (through drrql.HoseTask) alike.
 
 Every case uses the default task: grid -9..9 x -9..9, source (0,0), goal (-2,-2), L = 4.0,
@@ -24,6 +24,8 @@ from reference_rules import (
     reference_state_valid,
     segments_share_point,
 )
+
+from drrql.constants import VIOLATION_NAMES
 
 UP, RIGHT, DOWN, LEFT, NONE = 0, 1, 2, 3, 4
 
@@ -331,14 +333,15 @@ def test_segment_primitive_matches_parametric_solution():
 
 
 def test_classes_order():
-    assert CLASSES == ("out_of_bounds", "collision", "overstretch", "hose_crossing")
+    """The reference and the kernel name the classes in the same order (each defines its own)."""
+    assert CLASSES == VIOLATION_NAMES
 
 
 def test_following_the_predecessor_in_a_joint_move_is_a_crossing(impl):
     # Two robots in a row: S (0,0), R1 (1,1), R2 (2,1); joint move both left: R1 -> (0,1),
     # R2 -> (1,1), the cell R1 leaves. No shared cell, no swap, segments 1 and 1 long. But R2's
     # path (2,1)-(1,1) ends on old segment 1 = (0,0)-(1,1), which is not attached to R2 (R2 holds
-    # segment 2 only) -> hose_crossing, as SPEC §1 rule 4 reads. Round-robin, the same move of R2
+    # segment 2 only) -> hose_crossing, as docs/spec.md §1.3 rule 4 reads. Round-robin, the same move of R2
     # alone would land on R1: a collision.
     small = dict(half_width=3, half_height=3, source=(0, 0), goal=(-3, 3), max_segment=4.0)
     new, outcome, violations = impl.move([(1, 1), (2, 1)], [LEFT, LEFT], **small)

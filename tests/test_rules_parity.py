@@ -1,6 +1,6 @@
 """Parity of the compiled rules with the slow pure-Python reference, and property tests.
 
-The reference (tests/reference_rules.py) was written separately from SPEC §1 alone. Here the two
+The reference (tests/reference_rules.py) was written separately from the specification's §1 alone (docs/spec.md §1). Here the two
 are run side by side on more than 10^5 random local and joint moves over several layouts
 (N = 1 … 6, other L, grids and sources), from reachable states and from arbitrary ones, and every
 violation class must be met on the way.

@@ -34,7 +34,7 @@ EXPLORATIONS = ("softmax", "epsilon")
 
 @dataclass(frozen=True)
 class LearnerConfig:
-    """The learner and the training protocol (SPEC §2–3), with the paper's defaults."""
+    """The learner and the training protocol (docs/spec.md §2–§3), with the paper's defaults."""
 
     learner: str = "drrql-msav"
     """Which learner: a name of :mod:`drrql.learners.registry` (default drrql-msav, the paper's)."""

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Action indices, in the authors' code order (SPEC §1).
+#: Action indices, in the authors' code order (docs/spec.md §1.1).
 UP, RIGHT, DOWN, LEFT, NONE = 0, 1, 2, 3, 4
 ACTION_NAMES: tuple[str, ...] = ("up", "right", "down", "left", "none")
 N_ACTIONS = 5

@@ -4,7 +4,7 @@ Description
 -----------
 A hose is fixed at one end to a source cell; N robots ``robot_1`` … ``robot_N`` hold it at fixed
 points, in hose order, and ``robot_N`` carries the tip. The robots must bring the tip to a goal
-cell without breaking the hose (SPEC §1, the line-segment model). :func:`env` gives the
+cell without breaking the hose (docs/spec.md §1, the line-segment model). :func:`env` gives the
 round-robin game of the paper's D-RR-QL: the robots take turns, one local move each, in the fixed
 order robot_1, robot_2, …, robot_N (one *cycle*). :func:`parallel_env` gives the concurrent game
 of the joint-action baselines: all robots act at once (one *joint step*).
@@ -32,7 +32,7 @@ nothing. In the parallel env a live robot missing from the actions dict does ``n
 
 Observation space
 -----------------
-A ``Dict`` per robot (the paper's state variables, SPEC §1):
+A ``Dict`` per robot (the paper's state variables, docs/spec.md §1.5):
 
 * ``"offsets"`` — ``Box(int64, (N, 2))``: every robot's offset from its predecessor (the source
   for robot_1), row k = robot_{k+1}. Shared by all robots. Bounds ±(2·half_width + 2) in x and

@@ -5,7 +5,7 @@
 - ε-greedy (paper, Experiment 2): with probability ε a uniform allowed action, else greedy;
 - greedy with ties to the lowest action (evaluations, [code]) or at random.
 
-Schedules (SPEC §2): τ_e = max(τ0 − τ0·e/n_e, τ_min) and ε_e = max(ε0 − ε0·e/n_e, ε_min) before
+Schedules (docs/spec.md §2.4): τ_e = max(τ0 − τ0·e/n_e, τ_min) and ε_e = max(ε0 − ε0·e/n_e, ε_min) before
 episode e (0-based): τ0 = 10 falls by 10/n_e per episode; ε0 = 1 by 1/n_e.
 """
 

@@ -698,7 +698,7 @@ def main(argv: list[str] | None = None) -> int:
     results = success_limits(task, args.slip, args.eval_cycles)
     out: dict[str, Any] = {}
     for result in results:
-        entry = {"task": repr(task.replace(slip=result.slip))}
+        entry: dict[str, Any] = {"task": repr(task.replace(slip=result.slip))}
         entry.update(result.to_dict(curve=not args.no_curve))
         entry["percent"] = round(100.0 * result.probability, 1)
         out[f"slip_{result.slip:g}"] = entry

@@ -279,6 +279,7 @@ def draw_figure(results: Results, name: str) -> Any:
         log = bool(points) and points[-1] / max(points[0], 1) > LOG_X_RATIO
         bins = RETURN_BINS if name == "return" and len(points) > RETURN_BINS else None
         for group in here:
+            items: list[tuple[str | None, Series]]
             if name == "return":
                 items = [(p, return_series(group, p, bins, log)) for p in group.policies]
             else:

@@ -127,7 +127,7 @@ def train(
     stops = sorted(set(points) | saves | {cfg.episodes})
     done = 0
     if checkpoint is not None and Path(checkpoint).exists():
-        done = load_checkpoint(checkpoint, result, rng, eval_rng)
+        done = load_checkpoint(checkpoint, result, learner, rng, eval_rng)
     bar = _progress_bar(cfg.episodes, f"{cfg.learner} seed {seed}", progress)
     if bar is not None:
         bar.update(done)
@@ -140,8 +140,8 @@ def train(
         if bar is not None:
             bar.update(stop - done)
         done = stop
-        if stop in saves and stop not in points:
-            save_checkpoint(checkpoint, result, stop, rng, eval_rng)
+        if stop in saves and stop not in points and checkpoint is not None:
+            save_checkpoint(checkpoint, result, learner, stop, rng, eval_rng)
         if stop not in points:
             continue
         t0 = time.perf_counter()
@@ -158,8 +158,8 @@ def train(
         result.eval_seconds += time.perf_counter() - t0
         if bar is not None:
             bar.set_postfix(tip_cells=learner.tip_cells, states=learner.visited_states())
-        if stop in saves:
-            save_checkpoint(checkpoint, result, stop, rng, eval_rng)
+        if stop in saves and checkpoint is not None:
+            save_checkpoint(checkpoint, result, learner, stop, rng, eval_rng)
         if on_evaluation is not None:
             on_evaluation(result)
     if bar is not None:
@@ -188,6 +188,7 @@ CHECKPOINT_VERSION = 1
 def save_checkpoint(
     path: str | Path,
     result: RunResult,
+    learner: Learner,
     episode: int,
     rng: np.random.Generator,
     eval_rng: np.random.Generator,
@@ -205,22 +206,26 @@ def save_checkpoint(
         "train_seconds": result.train_seconds,
         "eval_seconds": result.eval_seconds,
     }
-    arrays = {f"learner.{k}": v for k, v in result.learner.state_arrays().items()}
+    arrays = {f"learner.{k}": v for k, v in learner.state_arrays().items()}
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
     save_npz(path, arrays)
 
 
 def load_checkpoint(
-    path: str | Path, result: RunResult, rng: np.random.Generator, eval_rng: np.random.Generator
+    path: str | Path,
+    result: RunResult,
+    learner: Learner,
+    rng: np.random.Generator,
+    eval_rng: np.random.Generator,
 ) -> int:
-    """Restore a checkpoint into ``result`` (its learner) and the two streams; returns its episode."""
+    """Restore a checkpoint into ``result``, ``learner`` and the two streams; returns its episode."""
     arrays = load_npz(path)
     meta = json.loads(arrays["meta"].tobytes().decode())
     if meta.get("version") != CHECKPOINT_VERSION:
         raise ValueError(f"{path}: checkpoint version {meta.get('version')} is not supported")
     if meta["config"] != result.config.to_dict() or meta["seed"] != result.seed:
         raise ValueError(f"{path}: the checkpoint belongs to another config or seed")
-    result.learner.load_state_arrays(
+    learner.load_state_arrays(
         {k[len("learner.") :]: v for k, v in arrays.items() if k.startswith("learner.")}
     )
     rng.bit_generator.state = meta["rng"]

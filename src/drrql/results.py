@@ -303,7 +303,7 @@ def load_results(directory: Path | str) -> Results:
         )
     if kind == "run":
         run = _read_run(directory, None, directory.name)
-        groups = (Group(run.label, run.preset, run.episodes, (run,)),)
+        groups: tuple[Group, ...] = (Group(run.label, run.preset, run.episodes, (run,)),)
         return Results(directory, "run", directory.name, "", groups, ())
 
     try:

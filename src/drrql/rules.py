@@ -1,4 +1,4 @@
-"""The compiled rules of the hose task (SPEC §1): geometry, the joint move, violations, flags, codes.
+"""The compiled rules of the hose task (docs/spec.md §1.2–§1.5): geometry, the joint move, violations, flags, codes.
 
 Everything here is a numba function over plain arrays and a :class:`Layout` (a NamedTuple of
 scalars and arrays built once by :meth:`drrql.HoseTask.layout`). There is one rule set: a
@@ -22,7 +22,7 @@ The classes, each evaluated on its own after the move (all violated classes are 
    from their joint, i.e. the hose folds back), or a robot that moved has a path (closed segment
    old cell → new cell) sharing a point with a segment of the *old* polyline not attached to it
    (robot k is attached to segments k and k+1). A robot "moved" when its cell changed; the
-   area swept by the hose between old and new polyline is not otherwise checked (SPEC §1 as
+   area swept by the hose between old and new polyline is not otherwise checked (docs/spec.md §1.9 as
    written).
 
 The kernel trusts its inputs (shapes, dtypes, cells): validation is the shell's job
@@ -49,7 +49,7 @@ from .constants import (
     OVERSTRETCH_BIT,
 )
 
-#: Violations an obstacle flag reports (SPEC §1: "collision or hose_crossing").
+#: Violations an obstacle flag reports (docs/spec.md §1.5: collision or hose_crossing).
 OBSTACLE_BITS = COLLISION_BIT | HOSE_CROSSING_BIT
 
 
@@ -149,7 +149,7 @@ def _folds_back(ax, ay, bx, by, cx, cy) -> bool:
 
 @njit(cache=True, inline="always")
 def polyline_is_simple(verts) -> bool:
-    """SPEC §1 class 4, first half: no two non-adjacent segments touch, no adjacent pair folds back."""
+    """docs/spec.md §1.3 class 4, first half: no two non-adjacent segments touch, no adjacent pair folds back."""
     n = verts.shape[0] - 1
     for k in range(1, n + 1):
         ax, ay, bx, by = verts[k - 1, 0], verts[k - 1, 1], verts[k, 0], verts[k, 1]
@@ -165,7 +165,7 @@ def polyline_is_simple(verts) -> bool:
 
 @njit(cache=True, inline="always")
 def path_meets_old_hose(old, new, v) -> bool:
-    """SPEC §1 class 4, second half: vertex v's path old→new touches an old segment not its own.
+    """docs/spec.md §1.3 class 4, second half: vertex v's path old→new touches an old segment not its own.
 
     Vertex v (robot v, 1-based) is attached to segments v and v + 1.
     """
@@ -208,7 +208,7 @@ def copy_vertices(src, dst):
 
 @njit(cache=True)
 def violated_classes(old, new, lay) -> int:
-    """Bitmask of every class violated by the move old → new (SPEC §1 classes 1–4)."""
+    """Bitmask of every class violated by the move old → new (docs/spec.md §1.3, classes 1–4)."""
     n = new.shape[0] - 1
     bits = 0
     for v in range(1, n + 1):
@@ -370,7 +370,7 @@ def valid_local_move_into(verts, robot, action, lay, out):
 @njit(cache=True)
 def obstacle_flags(verts, robot, lay, scratch, valid=False) -> int:
     """Four flag bits (up, right, down, left): bit d set when 0-based robot's single move d
-    would cause ``collision`` or ``hose_crossing`` (SPEC §1). ``scratch``: an (N + 1, 2) buffer.
+    would cause ``collision`` or ``hose_crossing`` (docs/spec.md §1.5). ``scratch``: an (N + 1, 2) buffer.
     ``valid``: ``verts`` is known to violate nothing (then the incremental check is used)."""
     flags = 0
     if valid:  # only the mover changes: one copy, and just the two classes a flag reports

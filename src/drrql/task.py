@@ -1,4 +1,4 @@
-"""`HoseTask`: the frozen, validated configuration of the hose task (SPEC §1), and its Python shell.
+"""`HoseTask`: the frozen, validated configuration of the hose task (docs/spec.md §1), and its Python shell.
 
 The defaults are the paper's experiment as the authors ran it: a 19×19 grid (−9 … 9), the source
 at (0, 0), four robots starting at R1 (1,2), R2 (3,1), R3 (2,3), R4 (2,5), the tip's goal at
@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import numbers
+import operator
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from fractions import Fraction
@@ -74,7 +75,7 @@ class HoseTask:
 
     half_width: int = 9
     """The grid's cells run −half_width … half_width in x (9: the paper's 19×19 grid)."""
-    half_height: int | None = None
+    half_height: int = None  # type: ignore[assignment]  # None on input: the same as half_width
     """Cells −half_height … half_height in y; None means the same as ``half_width``."""
     source: tuple[int, int] = (0, 0)
     """The fixed end of the hose, V_0. Not an obstacle: a robot may stand on it."""
@@ -352,21 +353,23 @@ class HoseTask:
 
     def decode(self, code: int) -> np.ndarray:
         """Positions (N, 2) of a state code."""
-        if isinstance(code, bool) or not isinstance(code, numbers.Integral):
+        index = as_index(code)
+        if index is None:
             raise ValueError(f"code: {code!r} is not an integer")
-        if not 0 <= code < self.n_states:
+        if not 0 <= index < self.n_states:
             raise ValueError(f"code: {code} is not allowed; must lie in 0 … {self.n_states - 1}")
         verts = np.empty((self.n_robots + 1, 2), dtype=np.int64)
-        rules.decode_state_into(np.int64(code), self._layout, self._disc, verts)
+        rules.decode_state_into(np.int64(index), self._layout, self._disc, verts)
         return verts[1:].copy()
 
     def check_robot(self, robot: Any) -> int:
         """Validate a 0-based robot index."""
-        if isinstance(robot, bool) or not isinstance(robot, numbers.Integral):
+        index = as_index(robot)
+        if index is None:
             raise ValueError(f"robot: {robot!r} is not a robot index")
-        if not 0 <= robot < self.n_robots:
+        if not 0 <= index < self.n_robots:
             raise ValueError(f"robot: {robot} is not allowed; must lie in 0 … {self.n_robots - 1}")
-        return int(robot)
+        return index
 
     # ------------------------------------------------------------------ ASCII maps
 
@@ -452,14 +455,24 @@ class HoseTask:
 
 def check_action(action: Any, name: str = "action") -> int:
     """Validate one action: an integer 0 … 4 (up, right, down, left, none)."""
-    allowed = ", ".join(f"{i} {n}" for i, n in enumerate(ACTION_NAMES))
-    if (
-        isinstance(action, bool | np.bool_)
-        or not isinstance(action, numbers.Integral)
-        or not 0 <= action < N_ACTIONS
-    ):
+    value = as_index(action)
+    if value is None or not 0 <= value < N_ACTIONS:
+        allowed = ", ".join(f"{i} {n}" for i, n in enumerate(ACTION_NAMES))
         raise ValueError(f"{name}: {action!r} is not an action; allowed: {allowed}")
-    return int(action)
+    return value
+
+
+def as_index(value: Any) -> int | None:
+    """``value`` as a Python int when it is an integer (int, NumPy integer, 0-d integer array;
+    never a bool), else None."""
+    if isinstance(value, bool | np.bool_) or (
+        isinstance(value, np.ndarray) and value.dtype == np.bool_
+    ):
+        return None
+    try:
+        return operator.index(value)
+    except TypeError:
+        return None
 
 
 def task_fields() -> tuple[str, ...]:

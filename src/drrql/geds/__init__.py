@@ -1,4 +1,4 @@
-"""The accurate hose: a 2-D Geometrically Exact Dynamic Spline (GEDS) model (SPEC §4).
+"""The accurate hose: a 2-D Geometrically Exact Dynamic Spline (GEDS) model (docs/spec.md §4).
 
 :class:`GedsHose` and :class:`HoseParams` (:mod:`drrql.geds.model`) over the compiled kernels of
 :mod:`drrql.geds.kernels` and the B-spline tables of :mod:`drrql.geds.spline`.

@@ -1,6 +1,6 @@
 """The GEDS hose world: the grid's round-robin task with the hose simulated as a GEDS spline.
 
-:class:`GedsHoseWorld` keeps the grid's action and outcome vocabulary (SPEC §1, §4):
+:class:`GedsHoseWorld` keeps the grid's action and outcome vocabulary (docs/spec.md §1, §4.6):
 
 * **Robots and cells.** Robot positions are grid cells — the *commanded* cells. Robot k
   (1-based) holds the hose at the rest arc parameter u_k = k / N, so each hose piece between
@@ -262,9 +262,6 @@ class GedsHoseWorld:
         )  # fmt: skip
 
 
-__all__ = ["GedsHoseWorld", "initial_control_points"]
-
-
 class GedsAECEnv(HoseAECEnv):
     """The round-robin PettingZoo environment of the grid (:class:`drrql.env.HoseAECEnv`) with
     the GEDS hose underneath: the same agents, spaces, observations (of the commanded cells),
@@ -316,3 +313,14 @@ class GedsParallelEnv(HoseParallelEnv):
 def geds_parallel_env(**task_fields) -> GedsParallelEnv:
     """The GEDS joint-move environment; any HoseTask field, or ``task=``, plus ``n_control``."""
     return GedsParallelEnv(**task_fields)
+
+
+__all__ = [
+    "GedsAECEnv",
+    "GedsHoseWorld",
+    "GedsParallelEnv",
+    "geds_env",
+    "geds_parallel_env",
+    "initial_control_points",
+    "strain_threshold",
+]

@@ -1,4 +1,4 @@
-"""The transfer experiment (SPEC §4): learning on GEDS from scratch vs from grid tables.
+"""The transfer experiment (docs/spec.md §4.8): learning on GEDS from scratch vs from grid tables.
 
 ``python -m drrql.geds.experiment --out DIR [--seeds 3] [--episodes 150] [--grid-episodes 6000]``
 

@@ -4,7 +4,7 @@ The centreline is a clamped uniform B-spline q(u) = Σ_i b_i(u) q_i, u ∈ [0, 1
 (:mod:`drrql.geds.spline`; degree and number of control points configurable). Its rest state is a
 straight line of length ℓ parametrized by arc length (control points at the Greville abscissae),
 so |r'_0(u)| = ℓ and κ0 = 0 (another rest shape may be given). In 2-D there is no twist; the
-energies are (SPEC §4)
+energies are (docs/spec.md §4.2)
 
 * kinetic ½ ∫ μ |q̇|² ds = ½ q̇ᵀ M q̇ with the constant banded mass matrix M_ij = μ ∫ b_i b_j ds;
 * stretching ½ ES ∫ ε² ds, ε = 1 − |r'| / |r'_0| (so −ε is the engineering strain);
@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kernels, spline
+from . import energy, kernels, spline
 
 
 @dataclass(frozen=True)
@@ -237,7 +237,7 @@ class GedsHose:
         m = len(x)
         grad = np.zeros(m)
         band = np.zeros((m, 2 * self.params.degree + 2))
-        e = kernels.potential(
+        e = energy.potential(
             x, *self._pot_args(), self.f_ext, self.att_first, self.att_b0, self.targets,
             self.robot_k, self.robot_fmax, grad, band, hessian, psd,
         )  # fmt: skip
@@ -248,13 +248,13 @@ class GedsHose:
         m = len(self.x)
         g, b = np.zeros(m), np.zeros((1, 1))
         q = self.quad
-        stretch = kernels.internal_energy(
+        stretch = energy.internal_energy(
             self.x, q.first, q.b1, q.b2, self.ws, self.a0, self.k0, self.ES, 0.0, g, b, False, False
         )
-        bend = kernels.internal_energy(
+        bend = energy.internal_energy(
             self.x, q.first, q.b1, q.b2, self.ws, self.a0, self.k0, 0.0, self.EI, g, b, False, False
         )
-        spring = kernels.spring_energy(
+        spring = energy.spring_energy(
             self.x, self.att_first, self.att_b0, self.targets, self.robot_k, self.robot_fmax, g, b,
             False,
         )  # fmt: skip

@@ -25,13 +25,13 @@ def _frame(world: GedsHoseWorld, title: str, dpi: int) -> np.ndarray:
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(5, 5), dpi=dpi)
-    FigureCanvasAgg(fig)
+    canvas = FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     half = max(world.task.half_width, world.task.half_height)
     draw(world.hose, ax=ax, goal=world.task.goal, half=half)
     ax.set_title(title, fontsize=9)
-    fig.canvas.draw()
-    return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
 
 def save_png(

@@ -4,7 +4,7 @@ the counters' layout and the tip-cell record."""
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, ClassVar, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numba import njit
@@ -70,7 +70,7 @@ class Learner(Protocol):
     record below by subclassing :class:`TrainingRecord`.
     """
 
-    POLICIES: ClassVar[tuple[str, ...]]
+    POLICIES: tuple[str, ...]
     """The greedy policies it is evaluated with: ``round_robin``, ``composed``, ``joint``."""
 
     def train(self, first_episode: int, last_episode: int, rng: np.random.Generator) -> None:

@@ -198,11 +198,11 @@ def factored_value(values, fscope, n_factors, actions) -> float:
 
 def min_degree_order(n_vars: int, scopes: Sequence[Sequence[int]]) -> tuple[int, ...]:
     """A greedy min-degree elimination order (ties to the lowest variable) for factor scopes."""
-    nbrs = {v: set() for v in range(n_vars)}
+    nbrs: dict[int, set[int]] = {v: set() for v in range(n_vars)}
     for scope in scopes:
         for v in scope:
             nbrs[v].update(w for w in scope if w != v)
-    order = []
+    order: list[int] = []
     remaining = set(range(n_vars))
     while remaining:
         v = min(remaining, key=lambda u: (len(nbrs[u] & remaining), u))

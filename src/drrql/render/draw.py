@@ -54,7 +54,7 @@ class Style(NamedTuple):
     hose_lw: float
 
 
-def _limits(task: HoseTask, *position_sets: np.ndarray) -> tuple[float, float, float, float]:
+def _limits(task: HoseTask, *position_sets: np.ndarray | None) -> tuple[float, float, float, float]:
     """Axis limits: the grid plus half a cell, widened to show robots off the grid."""
     x0, x1 = -task.half_width - 0.5, task.half_width + 0.5
     y0, y1 = -task.half_height - 0.5, task.half_height + 0.5
@@ -215,8 +215,9 @@ def _draw_hose(
             )  # fmt: skip
             length = math.hypot(*(b - a))
             normal = np.array([-(b - a)[1], (b - a)[0]]) / max(length, 1e-9)
+            label_x, label_y = (a + b) / 2 + 0.5 * normal
             ax.text(
-                *((a + b) / 2 + 0.5 * normal), f"{length:.2f} > {task.max_segment:g}",
+                label_x, label_y, f"{length:.2f} > {task.max_segment:g}",
                 ha="center", va="center", fontsize=style.font * 0.9, color=_BAD,
                 fontweight="bold", zorder=8,
                 bbox=dict(boxstyle="round,pad=0.15", fc="white", ec=_BAD, lw=0.8),

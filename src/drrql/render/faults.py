@@ -134,7 +134,7 @@ def hose_crossings(task: HoseTask, pos: np.ndarray, previous: np.ndarray | None)
             u, w = verts[k - 1] - verts[k], verts[k + 1] - verts[k]
             # the overlap runs from the joint to the nearer of the two far vertices
             near = verts[k - 1] if u @ u <= w @ w else verts[k + 1]
-            points += [tuple(map(float, verts[k])), tuple(map(float, near))]
+            points += [(float(verts[k, 0]), float(verts[k, 1])), (float(near[0]), float(near[1]))]
     # ... and non-adjacent segments touching
     for k in range(1, n + 1):
         for j in range(k + 2, n + 1):

@@ -34,9 +34,14 @@ def save_png(
     dpi: int = 110,
 ) -> str:
     """Draw one configuration (see :func:`draw`) into a PNG file, atomically. Returns the path."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
     ax = draw(task, positions, violations=violations, title=title, previous=previous)
     with atomic_path(path) as tmp:
-        ax.figure.savefig(tmp, format="png", dpi=dpi)
+        figure = ax.get_figure(root=True)
+        assert figure is not None  # draw() always draws on a figure
+        FigureCanvasAgg(figure)
+        figure.savefig(tmp, format="png", dpi=dpi)
     return os.fspath(path)
 
 
@@ -127,7 +132,8 @@ def save_gif(
     for longer. ``title``: a prefix, or a function of the frame index giving the whole title
     (default ``move i/n · what moved``); ``mode="round_robin"`` names the robot whose turn it was
     even when it stayed. Written atomically. Returns the path."""
-    from matplotlib.animation import PillowWriter
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from PIL import Image
 
     if not frames:
         raise ValueError("frames: empty; expected at least the start frame")
@@ -139,40 +145,33 @@ def save_gif(
     durations = [frame_ms] * len(frames)
     durations[-1] = max(int(frame_ms * _HOLD_LAST), 1000, frame_ms)
 
-    class _Writer(PillowWriter):
-        def finish(self) -> None:  # per-frame durations: hold the last frame
-            if not self._frames:  # failed before the first frame: nothing to write
-                return
-            self._frames[0].save(
-                self.outfile,
-                save_all=True,
-                append_images=self._frames[1:],
-                duration=durations,
-                loop=0,
-                format="GIF",
-            )
-
     all_pos = [as_positions(task, p, f"frames[{i}]") for i, (p, _) in enumerate(frames)]
     limits = _limits(task, *all_pos)
     fig, ax = _figure(limits)
-    writer = _Writer(fps=fps)
-    with atomic_path(path) as tmp, writer.saving(fig, tmp, dpi):
-        for i, (pos, result) in enumerate(frames):
-            ax.clear()
-            if callable(title):
-                text = title(i)
-            else:
-                text = frame_title(task, frames, i, mode)
-                if title:
-                    text = f"{title} · {text}"
-            draw(
-                task,
-                pos,
-                violations=result.violations if result is not None else (),
-                ax=ax,
-                title=text,
-                previous=all_pos[i - 1] if i else None,
-                limits=limits,
-            )
-            writer.grab_frame()
+    fig.set_dpi(dpi)
+    canvas = FigureCanvasAgg(fig)
+    images = []
+    for i, (pos, result) in enumerate(frames):
+        ax.clear()
+        if callable(title):
+            text = title(i)
+        else:
+            text = frame_title(task, frames, i, mode)
+            if title:
+                text = f"{title} · {text}"
+        draw(
+            task,
+            pos,
+            violations=result.violations if result is not None else (),
+            ax=ax,
+            title=text,
+            previous=all_pos[i - 1] if i else None,
+            limits=limits,
+        )
+        canvas.draw()
+        images.append(Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3].copy()))
+    with atomic_path(path) as tmp:
+        images[0].save(
+            tmp, format="GIF", save_all=True, append_images=images[1:], duration=durations, loop=0
+        )
     return os.fspath(path)

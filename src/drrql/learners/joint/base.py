@@ -169,7 +169,7 @@ class JointLearner(TrainingRecord):
     """
 
     NAME = ""
-    POLICIES = ("joint",)
+    POLICIES: tuple[str, ...] = ("joint",)
     FORMAT_VERSION = 1
 
     def __init__(self, task, cfg) -> None:
@@ -208,6 +208,14 @@ class JointLearner(TrainingRecord):
             self.table.owners * int(np.prod(shape, dtype=np.int64)) * dt.itemsize
             for shape, dt, _ in self.table.specs.values()
         )
+
+    def _train_kernel(self, first: int, last: int, rng: np.random.Generator) -> int:
+        """Run the learner's training kernel from episode ``first``; the next episode to run."""
+        raise NotImplementedError
+
+    def _evaluate_kernel(self, max_steps: int, rng: np.random.Generator) -> tuple[float, int, int]:
+        """One greedy episode of the learner's evaluation kernel."""
+        raise NotImplementedError
 
     def train(self, first_episode: int, last_episode: int, rng: np.random.Generator) -> None:
         """Run training episodes first_episode … last_episode − 1 in the kernel."""

@@ -33,7 +33,7 @@ explores nowhere near every (s, a) of 49^N · 5 pairs; until a training episode 
 every Q_i stays exactly 0 (failures teach D-QL nothing), so on the paper's task it may never leave
 the arbitrary initial policy; (3) the guarantee is asymptotic — no rate.
 
-pass instead of VE (SPEC §2); this is VE as the paper describes it.
+pass instead of VE (docs/spec.md §2.8); this is VE as the paper describes it.
 
 **Hysteretic Q-learning** — Matignon, Laurent & Le Fort-Piat (2007), "Hysteretic Q-learning: an
 algorithm for decentralized reinforcement learning in cooperative multi-agent teams", IROS 2007,
@@ -195,6 +195,7 @@ def evaluate_independent(rule, lay, disc_index, start, p, max_steps, rng, keys, 
 
 class _IndependentLearner(JointLearner):
     RULE = DQL
+    _dummy_pi: np.ndarray  # hysteretic: a stand-in for D-QL's policy table
 
     def _train_kernel(self, first, last, rng):
         task, t = self.task, self.table

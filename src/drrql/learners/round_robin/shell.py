@@ -80,7 +80,7 @@ class RoundRobinLearner(TrainingRecord):
     """A D-RR-QL-family learner: per-robot sparse tables (one table when centralized), the MSAV
     modules, traces, the learned model and the tip-cell record."""
 
-    POLICIES = ("round_robin", "composed")
+    POLICIES: tuple[str, ...] = ("round_robin", "composed")
     #: tables.npz format: 2 saves the veto key layout (version 1 files still load).
     FORMAT_VERSION = 2
     READABLE_VERSIONS = (1, 2)

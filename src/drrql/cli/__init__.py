@@ -1,0 +1,88 @@
+"""The ``drrql`` command line.
+
+One function per subcommand registers its parser on the subparsers (``add_*_command``, in
+:mod:`.render_cmd`, :mod:`.train_cmd` and :mod:`.sweep_cmd`) and sets ``func`` to the function
+that runs it; :data:`SUBCOMMANDS` lists the registrars, so a new subcommand is one
+``add_*_command`` function appended there. A command function takes the parsed
+arguments and returns the exit status; it raises :class:`CliError` (or :class:`drrql.ConfigError`)
+for a bad argument, which :func:`main` prints as one line on stderr and turns into exit status 2.
+
+matplotlib, the learners' kernels and Ray are imported inside the command functions that use
+them; ``drrql --help`` loads numpy and numba (through the task's rules) and nothing heavier.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from .. import __version__
+from ..errors import ConfigError
+from .common import FORMATTER, PROG, CliError, Parser, parse_actions, parse_value
+from .render_cmd import add_render_command
+from .sweep_cmd import (
+    add_experiment_command,
+    add_plot_command,
+    add_report_command,
+    add_reproduce_command,
+    add_transfer_command,
+)
+from .train_cmd import add_train_command
+
+#: The subcommand registrars, in the order ``--help`` lists them.
+SUBCOMMANDS: list[Callable[[Any], None]] = [
+    add_reproduce_command,
+    add_experiment_command,
+    add_train_command,
+    add_transfer_command,
+    add_render_command,
+    add_plot_command,
+    add_report_command,
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``drrql`` parser with every subcommand registered."""
+    parser = Parser(
+        prog=PROG,
+        description="Distributed Round-Robin Q-Learning with Modular State-Action Vetoes for\n"
+        "multirobot hose transportation (Fernandez-Gauna et al., PLoS ONE 2015).",
+        epilog="Run 'drrql COMMAND --help' for a command's options and examples.",
+        formatter_class=FORMATTER,
+    )
+    parser.add_argument("--version", action="version", version=f"{PROG} {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
+    for register in SUBCOMMANDS:
+        register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``drrql`` command line; returns the exit status (0 ok, 2 bad arguments)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version and usage errors
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    func = getattr(args, "func", None)
+    if func is None:
+        parser.print_usage(sys.stderr)
+        print(f"{PROG}: error: a command is required (see '{PROG} --help')", file=sys.stderr)
+        return 2
+    try:
+        return int(func(args) or 0)
+    except (CliError, ConfigError) as err:
+        print(f"{PROG} {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f"{PROG} {args.command}: error: {err}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
+
+
+__all__ = ["SUBCOMMANDS", "CliError", "build_parser", "main", "parse_actions", "parse_value"]

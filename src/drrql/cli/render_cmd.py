@@ -1,0 +1,175 @@
+"""``drrql render``: a configuration as a PNG, or an episode as a GIF."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from typing import Any
+
+from .common import (
+    FORMATTER,
+    CliError,
+    build_task,
+    nonnegative_int,
+    parse_actions,
+    parse_positions,
+    positive_float,
+)
+
+_RENDER_EPILOG = """\
+examples:
+  drrql render --out start.png
+      the paper's start configuration
+  drrql render --positions "1,3;3,0;2,4;2,6" --out stretched.png
+      one configuration; a violated rule is highlighted in red
+  drrql render --actions "0,2,0,0" --out step.png
+      the state after one joint move (here the R2-R3 segment is overstretched)
+  drrql render --mode round_robin --actions "up;right;none;left;down" --out rr.gif
+      an animation of round-robin moves (robot t mod N moves at local step t)
+  drrql render --random 200 --seed 3 --mode round_robin --fps 6 --out random.gif
+      uniformly random play until the first terminal move (or 200 moves)
+  drrql render --map tiny.txt --set max_segment=2.0 --random 50 --out tiny.gif
+      a task from an ASCII map (S source, 1-9 robots, G goal, . free; top row = largest y)
+  drrql render --set "start=[(1,0),(2,0)]" --set goal="(-2,0)" --set half_width=3 --out two.png
+
+actions: 0 up (y+1), 1 right (x+1), 2 down (y-1), 3 left (x-1), 4 none; names and first letters
+(u r d l n) work too. An animation stops at the first terminal move (goal or a violation), which
+its last frame shows highlighted.
+"""
+
+
+def add_render_command(subparsers: Any) -> None:
+    """Register ``drrql render``."""
+    from ..task import task_fields
+
+    p = subparsers.add_parser(
+        "render",
+        help="draw a configuration (.png) or animate an episode (.gif)",
+        description=(
+            "Draw one configuration of the hose task as a PNG (the start, --positions, or the\n"
+            "state after the actions), or animate an episode as a GIF, one frame per move."
+        ),
+        epilog=_RENDER_EPILOG,
+        formatter_class=FORMATTER,
+    )
+    task = p.add_argument_group("task")
+    task.add_argument(
+        "--map", metavar="FILE", help="an ASCII map of the task (default: the paper's)"
+    )
+    task.add_argument(
+        "--set",
+        metavar="FIELD=VALUE",
+        action="append",
+        default=[],
+        help="set a HoseTask field (a Python literal, else a string); repeatable. Fields: "
+        + ", ".join(task_fields()),
+    )
+    play = p.add_argument_group("what to draw")
+    play.add_argument(
+        "--positions",
+        metavar='"x,y;x,y;..."',
+        help="robot cells R1…RN (default: the task's start); the actions start from them",
+    )
+    which = play.add_mutually_exclusive_group()
+    which.add_argument(
+        "--actions",
+        metavar='"a,a,a,a;..."',
+        help="joint mode: one vector of N actions per step, steps separated by ';'; "
+        "round_robin mode: one action per local step ('a;a;a')",
+    )
+    which.add_argument(
+        "--random",
+        metavar="STEPS",
+        type=nonnegative_int,
+        help="STEPS uniformly random moves (see --seed)",
+    )
+    play.add_argument("--seed", type=int, help="seed of --random (default 0)")
+    play.add_argument(
+        "--mode",
+        choices=("joint", "round_robin"),
+        default="joint",
+        help="joint moves (all robots at once) or round-robin local moves (default: joint)",
+    )
+    out = p.add_argument_group("output")
+    out.add_argument(
+        "--out", metavar="PATH", required=True, help="the file to write: .png (a picture) or .gif"
+    )
+    out.add_argument(
+        "--fps", type=positive_float, default=4.0, help="GIF frames per second (default: 4)"
+    )
+    out.add_argument("--title", help="a title line above the outcome")
+    p.set_defaults(func=cmd_render)
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    """Run ``drrql render``."""
+    ext = os.path.splitext(args.out)[1].lower()
+    if ext not in (".png", ".gif"):
+        raise CliError(f"--out: extension {ext or '(none)'!r} is not allowed; use .png or .gif")
+    directory = os.path.dirname(os.path.abspath(args.out))
+    if not os.path.isdir(directory):
+        raise CliError(f"--out: directory {directory!r} does not exist")
+    if os.path.isdir(args.out):
+        raise CliError(f"--out: {args.out!r} is a directory")
+    if args.seed is not None and args.random is None:
+        raise CliError("--seed: only with --random")
+
+    from .. import render
+
+    task = build_task(args.map, args.set)
+    start = None if args.positions is None else parse_positions(args.positions, task.n_robots)
+    if args.actions is not None:
+        actions = parse_actions(args.actions, args.mode, task.n_robots)
+    elif args.random is not None:
+        actions = render.random_actions(task, args.random, args.seed or 0, args.mode)
+    else:
+        actions = None
+
+    frames: list[render.Frame]
+    if actions is None:  # one configuration
+        if start is None:
+            frames = [(task.start_positions, None)]
+            violations: tuple[str, ...] = ()
+        else:
+            try:
+                violations = render.static_violations(task, start)
+            except ValueError as err:
+                raise CliError(f"--positions: {err}") from None
+            frames = [(render.as_positions(task, start), None)]
+    else:
+        for i, cell in enumerate(start or ()):
+            if not task.in_grid(cell):
+                raise CliError(
+                    f"--positions: cell {i + 1} {cell} is off the grid; actions must start on it"
+                )
+        try:
+            frames = render.episode_frames(task, actions, mode=args.mode, start=start)
+        except ValueError as err:
+            raise CliError(f"--actions: {err}") from None
+        violations = ()
+
+    last_pos, last = frames[-1]
+    moves = len(frames) - 1
+    if last is not None:
+        violations = last.violations
+    outcome = render.outcome_text(task, last_pos, violations)
+    if ext == ".png":
+        if actions is None:
+            heading = "start" if start is None else "positions"
+        else:
+            heading = render.frame_title(task, frames, moves, args.mode)
+        if args.title:
+            heading = f"{args.title} · {heading}"
+        render.save_png(
+            task,
+            args.out,
+            last_pos,
+            violations,
+            title=heading,
+            previous=frames[-2][0] if moves else None,
+        )
+        print(f"wrote {args.out}: after {moves} move(s), {outcome}")
+    else:
+        render.save_gif(task, frames, args.out, fps=args.fps, title=args.title, mode=args.mode)
+        print(f"wrote {args.out}: {len(frames)} frame(s), {moves} move(s), {outcome}")
+    return 0

@@ -1,0 +1,258 @@
+"""``drrql experiment``, ``reproduce``, ``plot``, ``report`` and ``transfer``: many runs, and what
+is made of their files."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+from typing import Any
+
+from .common import FORMATTER, CliError, nonnegative_int, positive_int
+
+_EXPERIMENT_EPILOG = """\
+examples:
+  drrql experiment quick                         (24 small runs, seconds)
+  drrql experiment exp1 --out runs/exp1 --workers 2
+  drrql experiment my_sweep.toml --backend ray --address auto
+  drrql reproduce --out runs/reproduce           (exp1 + plot + report)
+
+Shipped experiments: exp1, exp2, quick, ablations (see drrql/experiments/*.toml), and
+transfer (the GEDS transfer study, the same as 'drrql transfer' with its defaults).
+Rerunning a command skips finished runs and resumes unfinished ones from their checkpoints.
+"""
+
+
+def _add_sweep_options(p: Any) -> None:
+    p.add_argument(
+        "--backend", choices=("local", "ray"), default="local", help="process pool (default) or Ray"
+    )
+    p.add_argument(
+        "--address", help="Ray cluster address (ray backend; default: start a local instance)"
+    )
+    p.add_argument("--workers", type=positive_int, help="parallel runs (default: one per core)")
+    p.add_argument(
+        "--checkpoint-every",
+        type=nonnegative_int,
+        default=None,
+        metavar="K",
+        help="save each run's state every K episodes (0: never; default max(5000, n_e/20))",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (one line per run)")
+
+
+def add_experiment_command(subparsers: Any) -> None:
+    """``drrql experiment``: every (learner, preset, n_e, seed) run of an experiment."""
+    p = subparsers.add_parser(
+        "experiment",
+        help="run an experiment (shipped name or TOML file) on a local pool or Ray",
+        description="Run every (case, preset, n_e, seed) of an experiment; each run writes its own\n"
+        "folder atomically under OUT/runs/.",
+        epilog=_EXPERIMENT_EPILOG,
+        formatter_class=FORMATTER,
+    )
+    p.add_argument(
+        "experiment", metavar="NAME|FILE", help="exp1, exp2, quick, ablations or a TOML file"
+    )
+    p.add_argument("--out", metavar="DIR", help="output folder (default runs/NAME)")
+    _add_sweep_options(p)
+    p.set_defaults(func=cmd_experiment)
+
+
+def _sweep(experiment_arg: str, out: str | None, args: argparse.Namespace):
+    from pathlib import Path
+
+    from ..sweep import load_experiment, run_experiment
+
+    experiment = load_experiment(experiment_arg)
+    out_dir = Path(out or Path("runs") / experiment.name)
+    t0 = time.perf_counter()
+    run_experiment(
+        experiment,
+        out_dir,
+        backend=args.backend,
+        workers=args.workers,
+        address=args.address,
+        checkpoint_every=args.checkpoint_every,
+        progress=False if args.no_progress else None,
+    )
+    seconds = time.perf_counter() - t0
+    print(f"{experiment.name}: {len(experiment.runs)} runs in {out_dir} ({seconds:.0f} s)")
+    return out_dir
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    if args.experiment == "transfer":  # the GEDS transfer study is not a sweep of grid runs
+        from ..geds.experiment import markdown, run
+
+        print(markdown(run(Path(args.out or "runs/transfer"), workers=args.workers or 2)))
+        return 0
+    _sweep(args.experiment, args.out, args)
+    return 0
+
+
+def add_reproduce_command(subparsers: Any) -> None:
+    """``drrql reproduce``: the paper's Experiment 1, its figures and the report in one folder."""
+    p = subparsers.add_parser(
+        "reproduce",
+        help="reproduce the paper's Experiment 1: run it, plot it, write report.md",
+        description="drrql experiment EXPERIMENT + drrql plot + drrql report, into one folder.",
+        epilog=_EXPERIMENT_EPILOG,
+        formatter_class=FORMATTER,
+    )
+    p.add_argument("--experiment", default="exp1", metavar="NAME|FILE", help="default exp1")
+    p.add_argument("--out", metavar="DIR", help="output folder (default runs/NAME)")
+    _add_sweep_options(p)
+    p.set_defaults(func=cmd_reproduce)
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from ..plots import make_figures
+    from ..report import write_report
+
+    out_dir = _sweep(args.experiment, args.out, args)
+    for path in make_figures(out_dir):
+        print(f"wrote {path}")
+    print(f"wrote {write_report(out_dir)}")
+    return 0
+
+
+# --------------------------------------------------------------------------- plot, report
+
+_PLOT_EPILOG = """\
+examples:
+  drrql plot runs/exp1            an experiment folder (experiment.json, runs/<run_id>/)
+  drrql plot runs/drrql-msav-s0   a single 'drrql train --out' run folder
+
+Writes DIR/figures/return.{png,svg} (greedy discounted return, paper Figs 4-5) and
+DIR/figures/tip_cells.{png,svg} (tip cells, Figs 6-9): one panel per n_e, one line per
+(label, preset, policy), the mean over seeds with a seeded 95% bootstrap band.
+"""
+
+_REPORT_EPILOG = """\
+examples:
+  drrql report runs/exp1
+  drrql report runs/exp1 --search both     also the joint-step optimum (minutes on the paper task)
+
+Writes DIR/report.md: the figures (drawn first when missing), the paper's claims beside the
+measured numbers, one row per (label, preset, n_e, policy), and the environment. Search optima
+are cached in DIR/optimum.json.
+"""
+
+
+def _results_dir(text: str):
+    from pathlib import Path
+
+    from ..results import folder_kind
+
+    directory = Path(text)
+    if folder_kind(directory) is None:
+        raise CliError(
+            f"{text}: not an experiment folder (no experiment.json) nor a run folder "
+            "(no manifest.json)"
+        )
+    return directory
+
+
+def add_plot_command(subparsers: Any) -> None:
+    """``drrql plot``: the paper's figures from a results folder."""
+    p = subparsers.add_parser(
+        "plot",
+        help="draw the return and tip-cell figures (PNG, SVG) of a results folder",
+        description="Draw the paper's figures from the result files alone into DIR/figures/.",
+        epilog=_PLOT_EPILOG,
+        formatter_class=FORMATTER,
+    )
+    p.add_argument("dir", metavar="DIR", help="an experiment folder or a run folder")
+    p.set_defaults(func=cmd_plot)
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from ..plots import make_figures
+    from ..results import ResultsFolderError
+
+    directory = _results_dir(args.dir)
+    try:
+        paths = make_figures(directory)
+    except ResultsFolderError as err:
+        raise CliError(str(err)) from None
+    for path in paths:
+        print(path)
+    return 0
+
+
+def add_report_command(subparsers: Any) -> None:
+    """``drrql report``: report.md of a results folder."""
+    from ..report import SEARCH_MODES
+
+    p = subparsers.add_parser(
+        "report",
+        help="write report.md: figures, the paper's claims beside ours, environment",
+        description="Write DIR/report.md from the result files alone (figures drawn when missing).",
+        epilog=_REPORT_EPILOG,
+        formatter_class=FORMATTER,
+    )
+    p.add_argument("dir", metavar="DIR", help="an experiment folder or a run folder")
+    p.add_argument(
+        "--search",
+        choices=SEARCH_MODES,
+        default="auto",
+        help="optimum by search: auto (default: round-robin always, joint only where a "
+        "composed/joint greedy policy reached the goal), both, round-robin, none",
+    )
+    p.set_defaults(func=cmd_report)
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from ..plots import figure_paths, make_figures
+    from ..report import write_report
+    from ..results import ResultsFolderError
+
+    directory = _results_dir(args.dir)
+    try:
+        if not all(path.is_file() for path in figure_paths(directory)):
+            for path in make_figures(directory):
+                print(path)
+        print(write_report(directory, search=args.search))
+    except ResultsFolderError as err:
+        raise CliError(str(err)) from None
+    return 0
+
+
+# --------------------------------------------------------------------------- transfer
+
+
+def add_transfer_command(subparsers: Any) -> None:
+    """``drrql transfer``: learning on the GEDS hose from scratch vs from grid tables (docs/spec.md §4.8)."""
+    p = subparsers.add_parser(
+        "transfer",
+        help="the transfer experiment: GEDS hose from scratch vs from grid-trained tables",
+        description="For each seed: a grid run (authors-code preset), then the same GEDS budget\n"
+        "from scratch and from that run's tables and vetoes; writes transfer.json and transfer.md.",
+        formatter_class=FORMATTER,
+    )
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--seeds", type=positive_int, default=3, help="seeds 0 … K−1 (default 3)")
+    p.add_argument(
+        "--episodes", type=positive_int, default=150, help="GEDS episodes per run (default 150)"
+    )
+    p.add_argument(
+        "--grid-episodes", type=positive_int, default=6000, help="grid episodes (default 6000)"
+    )
+    p.add_argument(
+        "--eval-every", type=positive_int, default=15, help="GEDS evaluation spacing (default 15)"
+    )
+    p.add_argument("--workers", type=positive_int, default=2, help="parallel GEDS runs (default 2)")
+    p.set_defaults(func=cmd_transfer)
+
+
+def cmd_transfer(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from ..geds.experiment import markdown, run
+
+    data = run(
+        Path(args.out), args.seeds, args.episodes, args.grid_episodes, args.eval_every, args.workers
+    )
+    print(markdown(data))
+    return 0
