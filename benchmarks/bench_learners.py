@@ -30,16 +30,10 @@ import numpy as np
 
 from drrql import HoseTask
 from drrql.config import RunConfig
+from drrql.learners import registry
 from drrql.protocol import make_learner, warm_up
 
-LEARNERS = (
-    "drrql-msav",
-    "drrql",
-    "team-ql",
-    "distributed-ql",
-    "coordinated-rl",
-    "hysteretic-ql",
-)
+LEARNERS = registry.learner_names()
 CHUNK = 500  # episodes between memory checks (and kernel calls)
 
 

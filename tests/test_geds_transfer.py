@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
+from drrql import rules
 from drrql.cli import main
 from drrql.config import RunConfig
-from drrql.geds.transfer import train_on_geds
+from drrql.geds.transfer import train_episode, train_on_geds
+from drrql.learners.round_robin import RoundRobinLearner
 from drrql.protocol import train
 from drrql.results import read_evaluations, write_run
 from drrql.vetoes import vetoed_pairs
@@ -63,3 +66,44 @@ def test_cli_train_geds(grid_run, tmp_path, capsys):
     assert [r["episode"] for r in read_evaluations(out)] == [0, 1, 2]
     assert "GEDS" in capsys.readouterr().out
     assert main(["train", "--init-from", str(folder), "--out", str(tmp_path / "x")]) == 2
+
+
+class GridWorld:
+    """The grid's own rules behind the GEDS world's interface (reset, verts, local_move)."""
+
+    def __init__(self, task):
+        self.task, self.sim_time = task, 0.0
+        self.verts = task.start_vertices
+
+    def reset(self):
+        self.verts[:] = self.task.start_vertices
+
+    def local_move(self, robot, action):
+        new = np.empty_like(self.verts)
+        outcome, bits = rules.local_move_into(self.verts, robot, action, self.task.layout, new)
+        self.verts[:] = new
+        return int(outcome), int(bits), float(rules.reward_of(outcome, bits, self.task.layout))
+
+
+@pytest.mark.parametrize(
+    ("preset", "extra"),
+    [("paper", {}), ("authors-code", {}), ("paper", {"lam": 0.6, "slip": 0.1})],
+    ids=["paper", "authors-code", "traces-slip"],
+)
+def test_geds_training_loop_over_the_grid_rules_equals_the_compiled_loop(preset, extra):
+    """The Python-driven GEDS loop mirrors the compiled grid loop: over the grid's own rules it
+    leaves every array exactly as the kernel does (same draws, same updates, same vetoes)."""
+    task = {"start": [(1, 0), (2, 0), (3, 0)], "goal": (-2, 1), "half_width": 4, "max_segment": 2.0}
+    config = RunConfig.from_overrides({**task, "episodes": 300, **extra}, preset=preset)
+    compiled = RoundRobinLearner(config.task, config.learner)
+    compiled.train(0, 300, np.random.default_rng(7))
+    mirrored = RoundRobinLearner(config.task, config.learner)
+    rng, world, outcomes = np.random.default_rng(7), GridWorld(config.task), {}
+    for episode in range(300):
+        mirrored.table.reserve(config.task.max_cycles * config.task.n_robots + 2)
+        train_episode(mirrored, world, episode, rng, outcomes)
+    assert compiled.local_moves == mirrored.local_moves > 1000
+    got, want = mirrored.state_arrays(), compiled.state_arrays()
+    assert got.keys() == want.keys()
+    for name in want:
+        np.testing.assert_array_equal(got[name], want[name], err_msg=name)

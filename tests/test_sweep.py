@@ -97,6 +97,7 @@ def test_bad_experiment_files_name_the_key_and_leave_nothing(tmp_path, capsys, t
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_resume_after_sigkill_gives_identical_files(tmp_path):
     """SIGKILL the whole pool mid-sweep, rerun the command: the same files as an uninterrupted sweep."""
     path = write(tmp_path, SMALL.format(episodes=3000))
@@ -139,6 +140,7 @@ def test_resume_after_sigkill_gives_identical_files(tmp_path):
     assert not (killed / "checkpoints").exists()  # nor checkpoints, finished or half-written
 
 
+@pytest.mark.slow
 def test_ray_backend_gives_the_same_files_as_the_pool(tmp_path):
     pytest.importorskip("ray")
     exp = load_experiment(str(write(tmp_path, SMALL.format(episodes=1000))))

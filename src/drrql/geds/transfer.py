@@ -136,7 +136,7 @@ def evaluate_geds(
     return ret, outcome, moves
 
 
-def _train_episode(learner, world, episode, rng, outcomes) -> None:
+def train_episode(learner, world, episode, rng, outcomes) -> None:
     """One communication-free training episode on GEDS (mirrors the kernel's ``train_episode``)."""
     task, t, p = learner.task, learner.table, learner.params
     lay, disc_index = task.layout, task.disc_index
@@ -247,7 +247,7 @@ def train_on_geds(
         sim0 = world.sim_time
         for episode in range(done, stop):
             learner.table.reserve(headroom)
-            _train_episode(learner, world, episode, rng, result.outcomes)
+            train_episode(learner, world, episode, rng, result.outcomes)
         result.simulated_seconds += world.sim_time - sim0
         result.train_seconds += time.perf_counter() - t0
         done = stop

@@ -7,8 +7,11 @@ config, the protocol, the plots, the report, the benchmarks and the tests all re
 nothing else lists learners.
 
 Adding a learner: write a class that satisfies :class:`drrql.learners.base.Learner` in a new
-module, then add one row to :data:`LEARNERS` (or call :func:`register` at run time, as the tests
-do with a toy learner). ``drrql train --learner NAME`` then trains it and ``drrql plot`` draws it.
+module, then add one row to :data:`LEARNERS`. ``drrql train --learner NAME`` then trains it and
+``drrql plot`` draws it. From outside the package, a distribution may instead declare its row
+as an entry point in the group ``drrql.learners`` (the value names a :class:`LearnerSpec`); it
+is registered on import, in every process, so sweeps on a pool see it too. :func:`register`
+adds a row at run time (the tests do that with a toy learner; it reaches only this process).
 """
 
 from __future__ import annotations
@@ -109,6 +112,9 @@ LEARNERS: tuple[LearnerSpec, ...] = (
     ),
 )  # fmt: skip
 
+#: The entry-point group through which other distributions add learners.
+ENTRY_POINT_GROUP = "drrql.learners"
+
 _REGISTRY: dict[str, LearnerSpec] = {spec.name: spec for spec in LEARNERS}
 
 
@@ -157,3 +163,22 @@ def colour(name: str) -> str | None:
     """A registered learner's fixed figure colour, or None."""
     spec = _REGISTRY.get(name)
     return spec.colour if spec else None
+
+
+def _register_entry_points() -> None:
+    """Register the rows other installed distributions declare (a broken one is skipped with a
+    warning, so that one bad plug-in does not stop the project)."""
+    import warnings
+    from importlib.metadata import entry_points
+
+    for point in entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            spec = point.load()
+            if not isinstance(spec, LearnerSpec):
+                raise TypeError(f"{point.value} is not a LearnerSpec")
+            register(spec)
+        except Exception as err:  # a plug-in's failure is reported, not fatal
+            warnings.warn(f"learner entry point {point.name!r} skipped: {err}", stacklevel=2)
+
+
+_register_entry_points()
