@@ -1,7 +1,10 @@
-"""Tests of the PettingZoo environments (drrql.env): conformance, determinism, parity with HoseTask."""
+"""Tests of the PettingZoo environments (drrql.envs.hose_v0, also drrql.env): conformance,
+determinism, parity with HoseTask, observation options, action masks, infos, rendering."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import types
 
 import numpy as np
@@ -16,8 +19,10 @@ from pettingzoo.test import (
     seed_test,
 )
 
-from drrql import OUTCOME_NAMES, ConfigError, HoseTask
-from drrql.env import HoseAECEnv, HoseParallelEnv, env, parallel_env
+from drrql import OUTCOME_NAMES, VIOLATION_NAMES, ConfigError, HoseTask, rules
+from drrql.constants import violation_names
+from drrql.envs import hose_v0
+from drrql.envs.hose_v0 import HoseAECEnv, HoseParallelEnv, env, parallel_env
 
 NONE = 4
 
@@ -58,9 +63,15 @@ def _check_observation(e, agent: str, obs: dict, on_grid: bool) -> None:
         assert tuple(bool(f) for f in obs["flags"]) == task.obstacle_flags(pos, robot)
 
 
+def _names(violations: np.ndarray) -> tuple[str, ...]:
+    """The class names of an info's fixed-shape violation array."""
+    assert violations.shape == (4,) and violations.dtype == np.bool_
+    return tuple(n for n, v in zip(VIOLATION_NAMES, violations, strict=True) if v)
+
+
 def _check_info(task: HoseTask, info: dict, result) -> None:
     assert info["outcome"] == result.outcome
-    assert info["violations"] == result.violations
+    assert _names(info["violations"]) == result.violations
     if "overstretch" in result.violations:
         assert info["state"] == -1
     elif all(task.in_grid(c) for c in result.positions):
@@ -154,8 +165,10 @@ def test_parallel_truncation_on_the_paper_task(max_cycles: int) -> None:
     assert steps == max_cycles
     assert all(truncations.values())
     assert {i["outcome"] for i in infos.values()} == {"ok"}
+    # after the end: no actions give five empty dicts (as PettingZoo's converted envs do)
+    assert e.step({}) == ({}, {}, {}, {}, {})
     with pytest.raises(RuntimeError):
-        e.step({})
+        e.step({"robot_1": NONE})
 
 
 def test_max_cycles_can_be_set() -> None:
@@ -357,11 +370,13 @@ def test_observation_after_reset() -> None:
     e.reset()
     for agent in e.agents:
         _check_observation(e, agent, e.observe(agent), on_grid=True)
-        assert e.infos[agent] == {
-            "outcome": "ok",
-            "violations": (),
-            "state": e.task.encode(e.task.start),
-        }
+        info = e.infos[agent]
+        assert set(info) == {
+            "outcome", "violations", "state", "action_mask", "executed_action", "mover"
+        }  # fmt: skip
+        assert info["outcome"] == "ok" and info["state"] == e.task.encode(e.task.start)
+        assert _names(info["violations"]) == () and not info["violations"].any()
+        assert info["executed_action"] == NONE and info["mover"] == ""
     obs, infos = parallel_env().reset()
     assert set(obs) == set(infos) == set(e.possible_agents)
     np.testing.assert_array_equal(obs["robot_2"]["offsets"], [[1, 2], [2, -1], [-1, 2], [0, 2]])
@@ -401,7 +416,7 @@ def test_violation_rewards_everyone() -> None:
     e.reset()
     e.step(0)  # robot_1 moves up into robot_2
     assert e.rewards == {"robot_1": -1.0, "robot_2": -1.0}
-    assert e.infos["robot_2"]["violations"] == ("collision",)
+    np.testing.assert_array_equal(e.infos["robot_2"]["violations"], [False, True, False, False])
     assert e.agent_selection == "robot_2"
     assert e.last()[1:3] == (-1.0, True)
 
@@ -412,7 +427,7 @@ def test_terminal_states_stay_inside_the_spaces() -> None:
     p = parallel_env(**fields)
     p.reset()
     obs, _, terminations, _, infos = p.step({"robot_1": 3, "robot_2": 1})
-    assert infos["robot_1"]["violations"] == ("out_of_bounds", "overstretch")
+    assert _names(infos["robot_1"]["violations"]) == ("out_of_bounds", "overstretch")
     assert infos["robot_1"]["state"] == -1 and all(terminations.values())
     np.testing.assert_array_equal(obs["robot_2"]["offsets"], [[-3, -2], [6, 3]])
     for agent, o in obs.items():
@@ -500,7 +515,8 @@ def test_step_before_reset() -> None:
         ({"no_such_field": 1}, "no_such_field"),
         ({"task": HoseTask(), "slip": 0.1}, "task"),
         ({"task": "paper"}, "task"),
-        ({"render_mode": "human"}, "render_mode"),
+        ({"render_mode": "ansi"}, "render_mode"),
+        ({"observation": "flat"}, "observation"),
     ],
 )
 def test_bad_configuration(kwargs: dict, field: str) -> None:
@@ -518,9 +534,11 @@ def test_spaces_and_attributes() -> None:
     for e in (env(task=task), parallel_env(task=task)):
         assert e.task is task
         assert e.metadata == {
-            "render_modes": [],
+            "render_modes": ["human", "rgb_array"],
+            "render_fps": 4,
             "name": "drrql_hose_v0",
-            "is_parallelizable": True,
+            # the AEC env may end an episode inside a cycle: not for aec_to_parallel
+            "is_parallelizable": isinstance(e, HoseParallelEnv),
         }
         assert e.possible_agents == ["robot_1", "robot_2", "robot_3", "robot_4"]
         for agent in e.possible_agents:
@@ -538,5 +556,279 @@ def test_spaces_and_attributes() -> None:
         pos = e.positions
         pos[0] = (9, 9)
         np.testing.assert_array_equal(e.positions, task.start_positions)
-        assert e.render() is None
+        with pytest.warns(UserWarning, match="render_mode"):
+            assert e.render() is None
         e.close()
+
+
+# --------------------------------------------------------------------------- observation options
+
+
+def _walk(e, n_moves: int, seed: int):
+    """Random local moves (masked half of the time, so that episodes last), resetting at the end;
+    yields after every reset and every move."""
+    rng = np.random.default_rng(seed)
+    e.reset(seed=seed)
+    yield
+    for _ in range(n_moves):
+        agent = e.agent_selection
+        mask = e.infos[agent]["action_mask"]
+        allowed = np.flatnonzero(mask) if rng.random() < 0.5 else np.arange(5)
+        e.step(int(rng.choice(allowed)))
+        yield
+        if not e.agents or e.terminations[e.agent_selection] or e.truncations[e.agent_selection]:
+            e.reset()
+            yield
+
+
+@pytest.mark.parametrize("observation", ["box", "masked"])
+def test_box_observation_is_the_dict_flattened(observation: str) -> None:
+    task = HoseTask(slip=0.2)
+    d, b = env(task=task), env(task=task, observation=observation)
+    n = task.n_robots
+    space = b.observation_space("robot_1")
+    box_space = space if observation == "box" else space["observation"]
+    assert box_space.shape == (2 * n + 6,) and box_space.dtype == np.float32
+    sl = b.observation_slices
+    assert (sl["offsets"], sl["cell"], sl["flags"]) == (
+        slice(0, 2 * n),
+        slice(2 * n, 2 * n + 2),
+        slice(2 * n + 2, 2 * n + 6),
+    )
+    dict_space = d.observation_space("robot_1")
+    np.testing.assert_array_equal(box_space.high[sl["offsets"]], dict_space["offsets"].high.ravel())
+    np.testing.assert_array_equal(box_space.low[sl["cell"]], dict_space["cell"].low)
+    np.testing.assert_array_equal(box_space.high[sl["flags"]], [1, 1, 1, 1])
+    np.testing.assert_array_equal(box_space.low[sl["flags"]], [0, 0, 0, 0])
+    seen = 0
+    for _ in zip(_walk(d, 400, 3), _walk(b, 400, 3), strict=True):
+        np.testing.assert_array_equal(d.positions, b.positions)
+        for agent in d.agents:
+            od, ob = d.observe(agent), b.observe(agent)
+            assert b.observation_space(agent).contains(ob)
+            box = ob if observation == "box" else ob["observation"]
+            assert box.dtype == np.float32 and box_space.contains(box)
+            np.testing.assert_array_equal(box[sl["offsets"]], od["offsets"].ravel())
+            np.testing.assert_array_equal(box[sl["cell"]], od["cell"])
+            np.testing.assert_array_equal(box[sl["flags"]], od["flags"])
+            if observation == "masked":
+                np.testing.assert_array_equal(ob["action_mask"], b.infos[agent]["action_mask"])
+            seen += 1
+    assert seen > 1000
+
+
+def test_box_bounds_contain_every_observation() -> None:
+    """The widest states: robots off the grid's corners and far-apart segments, on a small grid."""
+    fields = {"half_width": 2, "start": [(-2, -2), (2, 1)], "goal": (2, -2), "max_segment": 6.0}
+    for joint in ({"robot_1": 3, "robot_2": 1}, {"robot_1": 2, "robot_2": 0}):
+        p = parallel_env(observation="box", **fields)
+        p.reset()
+        obs, *_ = p.step(joint)
+        for agent, o in obs.items():
+            assert p.observation_space(agent).contains(o), o
+    rng = np.random.default_rng(0)
+    for half_width, half_height in ((1, 1), (3, 2), (9, 9)):
+        task = HoseTask(
+            half_width=half_width, half_height=half_height, start=[(1, 0)], goal=(0, 1), slip=0.3
+        )
+        p = parallel_env(task=task, observation="box")
+        for episode in range(60):
+            obs, _ = p.reset(seed=episode)
+            while p.agents:
+                for agent, o in obs.items():
+                    assert p.observation_space(agent).contains(o), o
+                obs, *_ = p.step({"robot_1": int(rng.integers(5))})
+            for agent, o in obs.items():  # the terminal observation too
+                assert p.observation_space(agent).contains(o), o
+
+
+@pytest.mark.parametrize("observation", ["box", "masked"])
+def test_api_with_other_observations(observation: str) -> None:
+    api_test(env(observation=observation, slip=0.2), num_cycles=200)
+    parallel_api_test(parallel_env(observation=observation), num_cycles=200)
+    seed_test(lambda: env(observation=observation, slip=0.2))
+
+
+# --------------------------------------------------------------------------- action masks, infos
+
+
+@pytest.mark.parametrize("check_crossing", [True, False])
+def test_action_mask_is_the_kernels_collision_and_crossing_check(check_crossing: bool) -> None:
+    """On every state of long random walks: mask[d] == 0 exactly when the robot's single move d
+    collides or crosses (the kernel's full local move, rules.local_move_into); none is always
+    allowed; out_of_bounds and overstretch are not masked."""
+    task = HoseTask(half_width=5, slip=0.1, check_crossing=check_crossing)  # a small grid
+    e = env(task=task)
+    lay, out = task.layout, np.empty((task.n_robots + 1, 2), dtype=np.int64)
+    states, masked = set(), {"out_of_bounds": 0, "overstretch": 0, "masked": 0}
+    for _ in _walk(e, 2000, 11):
+        if not e.agents or any(e.terminations.values()):
+            continue
+        verts = task.vertices(e.positions)
+        states.add(e.infos[e.agents[0]]["state"])
+        for agent in e.agents:
+            robot = e.possible_agents.index(agent)
+            mask = e.infos[agent]["action_mask"]
+            assert mask.dtype == np.int8 and mask.shape == (5,) and mask[NONE] == 1
+            for d in range(4):
+                _, bits = rules.local_move_into(verts, robot, d, lay, out)
+                viol = violation_names(int(bits))
+                blocked = "collision" in viol or "hose_crossing" in viol
+                assert mask[d] == (0 if blocked else 1), (verts, robot, d, viol)
+                masked["masked"] += blocked
+                for name in ("out_of_bounds", "overstretch"):
+                    masked[name] += name in viol and not blocked
+            np.testing.assert_array_equal(mask[:4], 1 - e.observe(agent)["flags"])
+    assert len(states) > 500
+    assert all(count > 0 for count in masked.values()), masked  # each kind seen, only two masked
+
+
+def test_action_mask_in_the_parallel_env() -> None:
+    task = HoseTask()
+    p = parallel_env(task=task)
+    rng = np.random.default_rng(4)
+    obs, infos = p.reset(seed=4)
+    checked = 0
+    for _ in range(300):
+        pos = p.positions
+        for agent, info in infos.items():
+            robot = p.possible_agents.index(agent)
+            flags = task.obstacle_flags(pos, robot) if all(task.in_grid(c) for c in pos) else None
+            if flags is not None and p.agents:
+                np.testing.assert_array_equal(info["action_mask"], [1 - f for f in flags] + [1])
+                checked += 1
+        joint = {a: int(rng.choice(np.flatnonzero(infos[a]["action_mask"]))) for a in p.agents}
+        obs, _, _, _, infos = p.step(joint)
+        if not p.agents:
+            obs, infos = p.reset()
+    assert checked > 500
+
+
+def test_infos_have_fixed_keys_and_shapes() -> None:
+    aec_keys = {"outcome", "violations", "state", "action_mask", "executed_action", "mover"}
+    e = env(slip=0.3)
+    for _ in _walk(e, 600, 5):
+        for info in e.infos.values():
+            assert set(info) == aec_keys
+            assert info["violations"].shape == (4,) and info["violations"].dtype == np.bool_
+            assert info["action_mask"].shape == (5,) and info["action_mask"].dtype == np.int8
+            assert isinstance(info["executed_action"], int) and isinstance(info["state"], int)
+    p = parallel_env(slip=0.3)
+    rng = np.random.default_rng(5)
+    _, infos = p.reset(seed=5)
+    for _ in range(300):
+        for info in infos.values():
+            assert set(info) == aec_keys - {"mover"}
+            assert info["violations"].shape == (4,) and info["action_mask"].shape == (5,)
+        _, _, _, _, infos = p.step({a: int(rng.integers(5)) for a in p.agents})
+        if not p.agents:
+            _, infos = p.reset()
+
+
+def test_violations_are_not_shared_between_robots() -> None:
+    e = env(task=HoseTask.from_map(GOAL_MAP))
+    e.reset()
+    e.step(0)  # collision
+    e.infos["robot_1"]["violations"][:] = False
+    assert e.infos["robot_2"]["violations"][1]
+
+
+@pytest.mark.parametrize(
+    "action", [2, np.int64(2), np.int8(2), np.uint16(2), np.array(2), np.array(2, dtype=np.int32)]
+)
+def test_integer_like_actions(action) -> None:
+    """What Discrete(5).contains accepts, the envs accept (0-d arrays, NumPy integers)."""
+    assert env().action_space("robot_1").contains(action)
+    e = env()
+    e.reset()
+    e.step(action)
+    assert e.infos["robot_1"]["executed_action"] == 2
+    p = parallel_env()
+    p.reset()
+    _, _, _, _, infos = p.step({"robot_1": action})
+    assert infos["robot_1"]["executed_action"] == 2
+
+
+# --------------------------------------------------------------------------- rendering, names
+
+
+def test_rgb_array_rendering() -> None:
+    for e in (env(render_mode="rgb_array"), parallel_env(render_mode="rgb_array")):
+        e.reset(seed=0)
+        frame = e.render()
+        assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
+        assert frame.shape[0] > 300 and frame.shape[1] > 300 and frame.std() > 10
+        if isinstance(e, HoseParallelEnv):
+            e.step({"robot_1": 0, "robot_2": 0})
+        else:
+            e.step(1)
+        moved = e.render()
+        assert moved.shape == frame.shape and not np.array_equal(moved, frame)
+        e.close()
+
+
+def test_rgb_array_after_a_robot_left_the_grid() -> None:
+    e = env(half_width=1, start=[(1, 0)], goal=(-1, 0), render_mode="rgb_array")
+    e.reset()
+    e.step(1)  # out of bounds: the view widens to show the robot
+    frame = e.render()
+    assert frame.dtype == np.uint8 and frame.shape[2] == 3
+    for _ in e.agent_iter():
+        e.step(None)
+    assert e.render().shape == frame.shape  # still drawable after the episode
+
+
+def test_human_rendering_without_a_display(monkeypatch) -> None:
+    from drrql.envs import _render
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr(sys, "platform", "linux")
+    monkeypatch.setattr(_render, "_warned_no_display", False)
+    e = env(render_mode="human")
+    with pytest.warns(UserWarning, match="no display"):
+        e.reset()
+    e.step(NONE)
+    assert e.render() is None
+    e.close()
+
+
+def test_human_rendering_with_a_window(monkeypatch) -> None:
+    """The window path, with a stand-in for the display check (pyplot on the Agg backend)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from drrql.envs import _render
+
+    monkeypatch.setattr(_render, "display_available", lambda: True)
+    monkeypatch.setattr(_render.Viewer, "show", lambda self, frame, fps: shown.append(frame))
+    shown: list[np.ndarray] = []
+    e = env(render_mode="human")
+    e.reset()
+    e.step(1)
+    assert e.render() is None
+    assert len(shown) == 3 and shown[0].dtype == np.uint8
+    viewer = e._human._viewer
+    assert viewer is not None and viewer.is_open
+    e.close()
+    assert not viewer.is_open
+
+
+def test_versioned_modules_and_old_import_paths() -> None:
+    import drrql.env
+    import drrql.envs
+
+    assert drrql.env.env is hose_v0.env and drrql.env.parallel_env is hose_v0.parallel_env
+    assert drrql.env.HoseAECEnv is hose_v0.raw_env is HoseAECEnv
+    assert isinstance(hose_v0.env(), HoseAECEnv)
+    assert isinstance(hose_v0.parallel_env(), HoseParallelEnv)
+    assert drrql.envs.__doc__
+
+
+def test_envs_do_not_import_matplotlib() -> None:
+    code = (
+        "import sys, drrql, drrql.env, drrql.envs.hose_v0 as m; e = m.env(render_mode='rgb_array');"
+        " e.reset(); e.step(4); print('matplotlib' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

@@ -139,3 +139,65 @@ def test_geds_parallel_env_passes_the_api_test_and_joint_equals_local():
         joint[robot] = action
         assert a.local_move(robot, action) == b.move(joint)
         assert (a.positions == b.positions).all()
+
+
+# --------------------------------------------------------------------------- the PettingZoo modules
+
+
+def test_geds_versioned_module_and_old_names():
+    import drrql.geds.env as old
+    from drrql.envs import geds_hose_v0
+
+    assert old.geds_env is geds_hose_v0.env and old.geds_parallel_env is geds_hose_v0.parallel_env
+    assert old.GedsAECEnv is geds_hose_v0.raw_env is geds_hose_v0.GedsAECEnv
+    assert old.GedsParallelEnv is geds_hose_v0.GedsParallelEnv
+    with pytest.raises(AttributeError):
+        _ = old.no_such_name
+    aec, par = geds_hose_v0.env(n_control=16), geds_hose_v0.parallel_env(n_control=16)
+    assert aec.metadata["name"] == par.metadata["name"] == "drrql_geds_hose_v0"
+    assert aec.metadata["is_parallelizable"] is False  # episodes may end inside a cycle
+    assert par.metadata["is_parallelizable"] is True
+    assert aec.metadata["render_modes"] == ["human", "rgb_array"]
+    assert aec.world.params.n_ctrl == 16
+
+
+def test_geds_box_observations_masks_and_infos():
+    from drrql.envs import geds_hose_v0
+
+    e = geds_hose_v0.env(n_control=16, observation="box", slip=0.2)
+    e.reset(seed=1)
+    rng = np.random.default_rng(1)
+    sl = e.observation_slices
+    outcomes = set()
+    for _ in range(40):
+        for agent in e.agents:
+            obs, info = e.observe(agent), e.infos[agent]
+            assert e.observation_space(agent).contains(obs) and obs.dtype == np.float32
+            np.testing.assert_array_equal(info["action_mask"][:4], 1 - obs[sl["flags"]])
+            assert info["action_mask"][NONE] == 1 and info["action_mask"].dtype == np.int8
+            assert info["violations"].shape == (4,) and info["violations"].dtype == np.bool_
+            robot = e.possible_agents.index(agent)
+            assert tuple(obs[sl["flags"]] == 1) == tuple(
+                bool(e.world.flags(robot) >> d & 1) for d in range(4)
+            )
+        agent = e.agent_selection
+        e.step(int(rng.choice(np.flatnonzero(e.infos[agent]["action_mask"]))))
+        info = e.infos[e.agent_selection]
+        outcomes.add(info["outcome"])
+        assert info["violations"].any() == (info["outcome"] not in ("ok", "goal"))
+        if any(e.terminations.values()) or any(e.truncations.values()):
+            e.reset()
+    assert "ok" in outcomes
+
+
+def test_geds_rgb_array_draws_the_spline():
+    from drrql.envs import geds_hose_v0
+
+    p = geds_hose_v0.parallel_env(n_control=16, render_mode="rgb_array")
+    p.reset()
+    first = p.render()
+    assert first.ndim == 3 and first.shape[2] == 3 and first.dtype == np.uint8
+    p.step({"robot_4": 3})
+    second = p.render()
+    assert second.shape == first.shape and not np.array_equal(first, second)
+    p.close()

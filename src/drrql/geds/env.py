@@ -48,6 +48,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -60,7 +61,6 @@ from ..constants import (
     OUT_OF_BOUNDS_BIT,
     OVERSTRETCH_BIT,
 )
-from ..env import HoseAECEnv, HoseParallelEnv
 from ..task import HoseTask, check_action
 from . import readout, spline
 from .model import GedsHose, HoseParams
@@ -262,65 +262,21 @@ class GedsHoseWorld:
         )  # fmt: skip
 
 
-class GedsAECEnv(HoseAECEnv):
-    """The round-robin PettingZoo environment of the grid (:class:`drrql.env.HoseAECEnv`) with
-    the GEDS hose underneath: the same agents, spaces, observations (of the commanded cells),
-    infos and truncation; each local move is :meth:`GedsHoseWorld.local_move`."""
-
-    metadata = {**HoseAECEnv.metadata, "name": "drrql_geds_hose_v0"}
-
-    def __init__(self, *, task: HoseTask | None = None, n_control: int = 32, **task_fields) -> None:
-        super().__init__(task=task, **task_fields)
-        self.world = GedsHoseWorld(self.task, n_control=n_control)
-
-    def reset(self, seed: int | None = None, options: dict | None = None) -> None:
-        """Back to the start cells and the start equilibrium of the hose."""
-        self.world.reset()
-        super().reset(seed=seed, options=options)
-
-    def _local_move(self, robot: int, action: int) -> tuple[int, int]:
-        outcome, bits, _ = self.world.local_move(robot, action)
-        self._verts = self.world.verts.copy()
-        return int(outcome), int(bits)
+#: The PettingZoo environments moved to :mod:`drrql.envs.geds_hose_v0`; these names still import
+#: from here (loaded on first use, so this module does not import the environments).
+_MOVED = ("GedsAECEnv", "GedsParallelEnv", "geds_env", "geds_parallel_env")
 
 
-def geds_env(**task_fields) -> GedsAECEnv:
-    """The GEDS round-robin environment; any HoseTask field, or ``task=``, plus ``n_control``."""
-    return GedsAECEnv(**task_fields)
+def __getattr__(name: str) -> Any:
+    if name in _MOVED:
+        from ..envs import geds_hose_v0
 
-
-class GedsParallelEnv(HoseParallelEnv):
-    """The joint-move PettingZoo environment of the grid (:class:`drrql.env.HoseParallelEnv`)
-    with the GEDS hose underneath; each step is :meth:`GedsHoseWorld.move`."""
-
-    metadata = {**HoseParallelEnv.metadata, "name": "drrql_geds_hose_v0"}
-
-    def __init__(self, *, task: HoseTask | None = None, n_control: int = 32, **task_fields) -> None:
-        super().__init__(task=task, **task_fields)
-        self.world = GedsHoseWorld(self.task, n_control=n_control)
-
-    def reset(self, seed: int | None = None, options: dict | None = None):
-        """Back to the start cells and the start equilibrium of the hose."""
-        self.world.reset()
-        return super().reset(seed=seed, options=options)
-
-    def _joint_move(self, actions: np.ndarray) -> tuple[int, int]:
-        outcome, bits, _ = self.world.move(actions)
-        self._verts = self.world.verts.copy()
-        return int(outcome), int(bits)
-
-
-def geds_parallel_env(**task_fields) -> GedsParallelEnv:
-    """The GEDS joint-move environment; any HoseTask field, or ``task=``, plus ``n_control``."""
-    return GedsParallelEnv(**task_fields)
+        return getattr(geds_hose_v0, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 __all__ = [
-    "GedsAECEnv",
     "GedsHoseWorld",
-    "GedsParallelEnv",
-    "geds_env",
-    "geds_parallel_env",
     "initial_control_points",
     "strain_threshold",
 ]
