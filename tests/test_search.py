@@ -1,5 +1,6 @@
-"""Tests of drrql.search: optima known by hand, replay of the returned sequences, and a slow
-pure-Python breadth-first search over HoseTask.move as the reference on tiny tasks."""
+"""Tests of drrql.search: optima known by hand, replay of the returned sequences, the A*
+heuristic's consistency, and a slow pure-Python breadth-first search over HoseTask.move as the
+reference on tiny hand-made and random tasks."""
 
 from __future__ import annotations
 
@@ -8,12 +9,16 @@ import math
 from collections import deque
 
 import numba
+import numpy as np
 import pytest
 
 from drrql import HoseTask
+from drrql.constants import N_ACTIONS
+from drrql.errors import ConfigError
 from drrql.search import (
     SearchLimitError,
     SearchResult,
+    _heuristic,
     fewest_joint_steps,
     fewest_round_robin_moves,
     joint_actions,
@@ -238,11 +243,147 @@ def test_joint_moves_reach_what_round_robin_cannot():
     assert joint.reachable and joint.length == 5
 
 
-@pytest.mark.slow
-def test_paper_task_round_robin_meets_the_manhattan_bound():
+# --------------------------------------------------------------------------- A* against BFS
+
+
+def random_task(rng: np.random.Generator) -> HoseTask:
+    """A random small valid task: 1–4 robots, a grid of at most 7 × 5 cells (5 × 3 for 4 robots),
+    short segments; the goal mostly within the hose's reach of the source, sometimes anywhere."""
+    while True:
+        n = int(rng.integers(1, 5))
+        hw = int(rng.integers(1, 4 if n < 4 else 3))
+        hh = int(rng.integers(1, 3 if n < 4 else 2))
+        max_segment = float(rng.choice([1.0, 1.5, 2.0, 2.3]))
+        cells = [(x, y) for x in range(-hw, hw + 1) for y in range(-hh, hh + 1)]
+        source = cells[rng.integers(len(cells))]
+        chain = [source]
+        for _ in range(n):
+            near = [
+                c
+                for c in cells
+                if c not in chain[1:]
+                and (c[0] - chain[-1][0]) ** 2 + (c[1] - chain[-1][1]) ** 2 <= max_segment**2
+            ]
+            if not near:
+                break
+            chain.append(near[rng.integers(len(near))])
+        if len(chain) < n + 1:
+            continue  # boxed in
+        reach = (n * max_segment) ** 2
+        goals = [
+            c
+            for c in cells
+            if rng.random() < 0.2 or (c[0] - source[0]) ** 2 + (c[1] - source[1]) ** 2 <= reach
+        ]
+        try:
+            return HoseTask(
+                half_width=hw,
+                half_height=hh,
+                source=source,
+                start=tuple(chain[1:]),
+                goal=goals[rng.integers(len(goals))],
+                max_segment=max_segment,
+                check_crossing=bool(rng.integers(2)),
+            )
+        except ConfigError:
+            continue  # the tip starts on the goal, or the start crosses itself
+
+
+RANDOM_TASKS = [random_task(np.random.default_rng(seed)) for seed in range(48)]
+
+
+def test_random_tasks_cover_the_cases():
+    robots = {t.n_robots for t in RANDOM_TASKS}
+    crossing = {t.check_crossing for t in RANDOM_TASKS}
+    assert robots == {1, 2, 3, 4} and crossing == {True, False}
+
+
+@pytest.mark.parametrize("index", range(len(RANDOM_TASKS)))
+def test_astar_equals_python_bfs_on_random_tasks(index):
+    task = RANDOM_TASKS[index]
+    rr, joint = fewest_round_robin_moves(task), fewest_joint_steps(task)
+    assert rr.length == python_bfs_round_robin(task), task
+    assert joint.length == python_bfs_joint(task), task
+    assert_valid(task, rr, joint)
+    for search, res in ((fewest_round_robin_moves, rr), (fewest_joint_steps, joint)):
+        for other in (search(task, dense=False), search(task, skip_seen=False)):
+            assert (other.length, other.actions) == (res.length, res.actions)
+
+
+def test_random_tasks_include_unreachable_goals():
+    # A* must exhaust the reachable nodes to report −1, exactly as BFS does.
+    rr = [fewest_round_robin_moves(t).reachable for t in RANDOM_TASKS]
+    joint = [fewest_joint_steps(t).reachable for t in RANDOM_TASKS]
+    assert 0 < sum(rr) < len(rr) and 0 < sum(joint) < len(joint)
+    assert sum(rr) < sum(joint)  # some goals only joint moves reach
+
+
+def _heuristic_is_consistent_on_a_walk(task: HoseTask, steps: int, seed: int) -> int:
+    """Check h(u) ≤ 1 + h(v) on every move u → v (h = 0 on reaching the goal) along a random walk
+    of valid states, round-robin and joint; return the moves checked."""
+    rng = np.random.default_rng(seed)
+    n, lay = task.n_robots, task.layout
+    all_joint = joint_actions(n)
+    pos = task.start_positions
+    checked = 0
+    for t in range(steps):
+        turn = t % n
+        verts = task.vertices(pos)
+        h_rr = _heuristic(verts, True, turn, lay)
+        h_joint = _heuristic(verts, False, 0, lay)
+        assert h_rr >= 1 and h_joint >= 1  # the tip is never on the goal in a valid state
+        for a in range(N_ACTIONS):
+            res = task.local_move(pos, turn, a)
+            if res.outcome in ("ok", "goal"):
+                after = 0 if res.outcome == "goal" else None
+                if after is None:
+                    after = _heuristic(task.vertices(res.positions), True, (turn + 1) % n, lay)
+                assert h_rr <= 1 + after
+                checked += 1
+        for acts in all_joint[rng.choice(len(all_joint), min(len(all_joint), 40), replace=False)]:
+            res = task.move(pos, acts)
+            if res.outcome == "ok":
+                assert h_joint <= 1 + _heuristic(task.vertices(res.positions), False, 0, lay)
+            elif res.outcome == "goal":
+                assert h_joint <= 1
+            checked += 1
+        nxt = [
+            r.positions
+            for a in range(N_ACTIONS)
+            if (r := task.local_move(pos, turn, a)).outcome == "ok"
+        ]
+        pos = nxt[rng.integers(len(nxt))] if nxt else task.start_positions
+    return checked
+
+
+@pytest.mark.parametrize("check_crossing", [True, False])
+def test_heuristic_is_consistent(check_crossing):
+    checked = _heuristic_is_consistent_on_a_walk(
+        HoseTask(check_crossing=check_crossing), 400, seed=int(check_crossing)
+    )
+    for i, task in enumerate(RANDOM_TASKS[:16]):
+        checked += _heuristic_is_consistent_on_a_walk(task, 60, seed=i)
+    assert checked > 10_000
+
+
+def test_round_robin_heuristic_counts_turns():
+    # The tip (robot N) moves at local steps N − 1, 2N − 1, …: from robot 1's turn and d = 3 with
+    # N = 4, the tip needs 3 + 1 + 2 · 4 = 12 local moves at least.
+    task = HoseTask()
+    lay = task.layout
+    verts = task.vertices(((0, 1), (1, 1), (1, 0), (0, -1)))  # tip 3 cells from (−2, −2)
+    assert [_heuristic(verts, True, turn, lay) for turn in range(4)] == [12, 11, 10, 9]
+    assert _heuristic(verts, False, 0, lay) == 3
+    assert _heuristic(task.start_vertices, True, 0, lay) == 44  # the paper task's optimum
+
+
+@pytest.mark.parametrize("check_crossing", [True, False])
+def test_paper_task_meets_the_manhattan_bound(check_crossing):
     # The tip is 4 + 7 = 11 cells from the goal and moves on every N-th local move only, so no
-    # sequence is shorter than 4 · 11 = 44 local moves; the search finds one that long.
-    task = HoseTask()  # (without the crossing check: also 44, in ~10 s more)
-    rr = fewest_round_robin_moves(task)
-    assert (rr.length, rr.cycles) == (44, 11)
-    assert replay_round_robin(task, rr.actions)[-1] == "goal"
+    # sequence is shorter than 4 · 11 = 44 local moves (11 joint steps); the search finds one that
+    # long, and A* dives straight to it: the bound is h(start).
+    task = HoseTask(check_crossing=check_crossing)
+    rr, joint = fewest_round_robin_moves(task), fewest_joint_steps(task)
+    assert (rr.length, rr.cycles, joint.length) == (44, 11, 11)
+    assert rr.states_expanded < 1_000 and joint.states_expanded < 1_000
+    assert_valid(task, rr, joint)

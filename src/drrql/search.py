@@ -1,11 +1,10 @@
-"""The optimum by search (SPEC §3): fewest moves from the start to the goal under the task's rules.
+"""The optimum by search (docs/spec.md §3): fewest moves from the start to the goal under the rules.
 
-Breadth-first search over configurations. A configuration is a state code (the offset tuple; the
-source is fixed, so the code determines every robot's cell). Every move is made by the compiled
-kernel (:func:`drrql.rules.local_move_into`, :func:`drrql.rules.joint_move_into`); nothing here
-decides whether a move is allowed. A move whose outcome is a violation is a dead end (an undesired
-terminal state); a move whose outcome is ``goal`` ends the search — the first one found is at the
-least depth, because BFS expands the nodes layer by layer.
+A* search over configurations. A configuration is a state code (the offset tuple; the source is
+fixed, so the code determines every robot's cell). Every move is made by the compiled kernel
+(:func:`drrql.rules.local_move_into`, :func:`drrql.rules.joint_move_into`); nothing here decides
+whether a move is allowed. A move whose outcome is a violation is a dead end (an undesired terminal
+state); a move whose outcome is ``goal`` ends a path.
 
 Two searches, one per way of moving:
 
@@ -15,19 +14,40 @@ Two searches, one per way of moving:
 * :func:`fewest_joint_steps` — concurrent joint moves: every one of the 5^N joint actions per step.
   A node is a state code. The length is in joint steps.
 
-Memory. The visited set also stores, per node, the action that first reached it (the BFS tree),
-from which one optimal action sequence is read back: the parent's cells are the child's minus the
-action's displacement, and each step read back is checked by replaying it through the kernel. The
-set is a dense array (one int8 / int16 per node) when that fits :data:`DENSE_LIMIT_BYTES` (the
-paper's round-robin task: 4 · 49^4 bytes = 23 MB), otherwise an open-addressing hash set whose
-memory grows with the nodes actually reached.
+The heuristic. Let d be the tip's Manhattan distance to the goal. A move displaces the tip by at
+most one cell, so every move changes d by at most 1 — and in the round-robin only the tip's own
+moves (robot N, 0-based turn N − 1) change it. Joint: h = d. Round-robin, robot ``turn`` to move:
+the tip's next turn is (N − 1 − turn) mod N local moves away and it moves every N-th move after,
+so h = (N − 1 − turn) mod N + 1 + (d − 1) · N (0 when d = 0). Both are admissible (the tip needs
+d moves of its own) and consistent, h(u) ≤ 1 + h(v) on every move u → v: joint, |d(u) − d(v)| ≤ 1;
+round-robin, a move that is not the tip's keeps d and lowers h by exactly 1, and the tip's move
+gives h(u) = 1 + (d − 1) · N ≤ 1 + d(v) · N = 1 + h(v) with d(v) ≥ d − 1. So f = g + h never
+decreases along a path, nodes are expanded in order of f with their g already least (a closed
+set suffices: a node is expanded once), and the first goal found — from a node whose tip is one
+cell away, h = 1, so its length g + 1 is that node's f, the least f still open — is optimal: the
+same length as breadth-first search, which the tests check on many small tasks. The start never
+has the tip on the goal (:class:`HoseTask` refuses it), nor does any non-terminal node. An
+unreachable goal exhausts the reachable nodes: length −1, as by breadth-first search.
 
-Speed. Each layer is expanded in parallel batches (numba threads), children inserted in sequential
-BFS order, so results do not depend on the thread count. On the paper's task the optimum meets the
-trivial lower bound (the tip is 11 cells from the goal; it moves on every N-th local move): 44
-local moves = 11 cycles, and 11 joint steps, with and without the crossing check. The
-round-robin search takes ~10 s; the joint one (625 kernel calls for each of ~2–3 M states) a few
-minutes on two cores.
+The open list is a bucket queue over (f, h) — integers in a small range — each bucket a stack;
+the least f is taken first and, among equal f, the least h (the deepest node), which dives to the
+goal when h is tight. On the paper's task it is tight: the optimum meets the lower bound h(start)
+(the tip is 11 cells from the goal: 44 local moves = 11 cycles, 11 joint steps, with and without
+the crossing check), so only nodes with f = h(start) are expanded — tens of them — and each
+search takes milliseconds once compiled (``benchmarks/bench_search.py``,
+``docs/benchmarks/search.json``), where breadth-first search took ~6 s (round-robin) and ~1.5–2
+minutes (joint) on two cores. Proving a goal unreachable still expands every reachable node, at
+about breadth-first search's cost per node on one thread (the paper's grid with the goal on the
+source, unreachable with the crossing check: ~25 s round-robin, ~8 minutes joint).
+
+Memory. The visited set stores, per node, g and the move that last lowered it (one int64); one
+optimal action sequence is read back from it: the parent's cells are the child's minus the move's
+displacement, and each step read back is checked by replaying it through the kernel. The set is a
+dense array when its N · D^N (round-robin) or D^N (joint) entries fit :data:`DENSE_LIMIT_BYTES`
+(the paper's round-robin task: 8 · 4 · 49^4 bytes = 184 MB of address space, zeroed by the
+operating system on demand, so only the pages of nodes reached cost memory), otherwise an
+open-addressing hash set whose memory grows with the nodes actually reached. The search is
+sequential, so its result does not depend on the number of threads.
 
 Run ``python -m drrql.search`` for the paper's task, with and without the crossing check.
 """
@@ -42,9 +62,8 @@ import time
 from dataclasses import asdict, dataclass
 from typing import Any
 
-import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from . import rules
 from .constants import ACTION_DELTAS, GOAL, N_ACTIONS, OK
@@ -53,7 +72,7 @@ from .task import HoseTask
 #: Largest visited array (bytes) kept dense; above it the visited set is a hash set.
 DENSE_LIMIT_BYTES = 1 << 30
 
-_UNSEEN = -1  # visited-array value of a node not reached yet
+_UNSEEN = 0  # visited value of a node not reached yet (a zeroed dense table costs no pages)
 _EMPTY = np.int64(-1)  # hash-set key of a free slot
 _FIBONACCI = np.uint64(11400714819323198485)  # 2^64 / golden ratio
 
@@ -91,7 +110,7 @@ class SearchResult:
 
 # --------------------------------------------------------------------------- the visited set
 #
-# Dense: ``parent[node]`` (−1 unseen). Sparse: ``keys``/``vals``, a power-of-two open-addressing
+# Dense: ``table[node]`` (0 unseen). Sparse: ``keys``/``vals``, a power-of-two open-addressing
 # table with linear probing (load kept ≤ 1/2), grown inside the kernel by doubling.
 
 
@@ -120,9 +139,10 @@ def _grown(keys, vals):
 
 
 @njit(cache=True, inline="always")
-def _get(dense, parent, keys, vals, node):
+def _get(dense, table, keys, vals, node):
+    """The visited value of ``node``, ``_UNSEEN`` when not reached."""
     if dense:
-        return parent[node]
+        return table[node]
     slot = _slot_of(keys, node)
     if keys[slot] == _EMPTY:
         return _UNSEEN
@@ -130,24 +150,33 @@ def _get(dense, parent, keys, vals, node):
 
 
 @njit(cache=True, inline="always")
-def _pushed(buf, n, value):
-    """``buf`` with ``value`` at index n (doubled when full)."""
-    if n == buf.shape[0]:
-        bigger = np.empty(2 * buf.shape[0], dtype=buf.dtype)
-        bigger[:n] = buf[:n]
-        buf = bigger
-    buf[n] = value
-    return buf
+def _g_of(value, width):
+    """The moves from the start stored in a visited value, −1 for a node not reached."""
+    return value // width - 1
 
 
-# --------------------------------------------------------------------------- the searches
+@njit(cache=True)
+def _doubled(buf, n):
+    """A copy of ``buf[:n]`` in an array twice as long."""
+    bigger = np.empty(2 * buf.shape[0], dtype=buf.dtype)
+    bigger[:n] = buf[:n]
+    return bigger
+
+
+# --------------------------------------------------------------------------- the search
 #
 # One driver for both searches. A node is ``code * N + turn`` (round-robin, ``rr``) or ``code``
 # (joint); its moves are m = 0 … 4 by the robot whose turn it is, or the joint actions
-# ``joint[m]``. Each layer is expanded in batches: the kernel calls run in parallel over the
-# batch's nodes (``_expand_batch``, reading the visited set only), then the children are inserted
-# sequentially in (node, move) order — exactly the order of a sequential BFS, so the result
-# (length, path, states expanded) does not depend on the number of threads.
+# ``joint[m]``. The visited set maps a node to ``(g + 1) * (n_moves + 1) + m``: the fewest moves
+# known from the start (g) and the move m that achieved it (``n_moves`` marks the start); 0 is a
+# node not reached.
+#
+# The open list is a bucket queue: bucket k = (f − f0) · h_span + h holds the nodes pushed with
+# f = g + h (f0 = h(start) ≤ every f, h < h_span), each bucket a stack (a linked list in a pool of
+# entries, freed entries reused). Popping the lowest nonempty bucket takes the least f and, among
+# equal f, the least h (the deepest node); a child with the parent's f has a smaller h, hence a
+# lower bucket, so the cursor moves back to it. A popped entry whose g is no longer the node's
+# best is stale and skipped; a node is pushed only when its g improves.
 
 
 @njit(cache=True, inline="always")
@@ -157,6 +186,22 @@ def _split(node, rr, n):
         code = node // n
         return code, node - code * n
     return node, 0
+
+
+@njit(cache=True, inline="always")
+def _heuristic(verts, rr, turn, lay):
+    """Admissible, consistent lower bound on the moves left from ``verts`` (robot ``turn`` to move).
+
+    d = the tip's Manhattan distance to the goal; the tip moves at most one cell per move, and only
+    on its own turn in the round-robin: its next turn is (N − 1 − turn) mod N local moves away,
+    then every N-th one.
+    """
+    tip = verts.shape[0] - 1
+    d = abs(verts[tip, 0] - lay.goal_x) + abs(verts[tip, 1] - lay.goal_y)
+    if not rr or d == 0:
+        return d
+    n = lay.n_robots
+    return (n - 1 - turn) % n + 1 + (d - 1) * n
 
 
 @njit(cache=True, inline="always")
@@ -171,7 +216,7 @@ def _apply(verts, rr, turn, m, joint, lay, out):
 def _displaced_code(verts, rr, turn, m, joint, lay, disc_index, out):
     """State code of the cells move m leads to, before any rule is checked (−1 off the disc).
 
-    Used only to skip moves into nodes already reached, never to decide a move's outcome.
+    Used only to skip moves into nodes already reached as cheaply, never to decide an outcome.
     """
     rules.copy_vertices(verts, out)
     if rr:
@@ -184,130 +229,134 @@ def _displaced_code(verts, rr, turn, m, joint, lay, disc_index, out):
     return rules.encode_state(out, lay, disc_index)
 
 
-@njit(cache=True, parallel=True)
-def _expand_batch(
-    nodes, count, rr, joint, n_moves, lay, disc, disc_index, dense, parent, keys, vals,
-    skip_seen, n_chunks, out_nodes, out_moves, out_count, out_goal,
-):  # fmt: skip
-    """Row b of out_*: the OK moves of ``nodes[b]`` into nodes not yet reached, in move order;
-    ``out_goal[b]`` the first move that reaches the goal (−1 none; the row stops there)."""
-    n = lay.n_robots
-    n_chunks = min(count, n_chunks)
-    per = (count + n_chunks - 1) // n_chunks
-    for c in prange(n_chunks):
-        verts = np.empty((n + 1, 2), dtype=np.int64)
-        child = np.empty((n + 1, 2), dtype=np.int64)
-        for b in range(c * per, min(count, (c + 1) * per)):
-            code, turn = _split(nodes[b], rr, n)
-            next_turn = (turn + 1) % n if rr else 0
-            rules.decode_state_into(code, lay, disc, verts)
-            cnt = 0
-            goal = -1
-            for m in range(n_moves):
-                if skip_seen:
-                    guess = _displaced_code(verts, rr, turn, m, joint, lay, disc_index, child)
-                    if guess >= 0:
-                        gnode = guess * n + next_turn if rr else guess
-                        if _get(dense, parent, keys, vals, gnode) != _UNSEEN:
-                            continue
-                outcome, _ = _apply(verts, rr, turn, m, joint, lay, child)
-                if outcome == GOAL:
-                    goal = m
-                    break
-                if outcome != OK:
-                    continue
-                ccode = rules.encode_state(child, lay, disc_index)
-                cnode = ccode * n + next_turn if rr else ccode
-                if _get(dense, parent, keys, vals, cnode) != _UNSEEN:
-                    continue
-                out_nodes[b, cnt] = cnode
-                out_moves[b, cnt] = m
-                cnt += 1
-            out_count[b] = cnt
-            out_goal[b] = goal
-
-
 @njit(cache=True)
-def _bfs(start_verts, rr, joint, lay, disc, disc_index, dense, parent, keys, vals, max_nodes,
-         skip_seen, batch, n_chunks):  # fmt: skip
-    """(status, depth, last_node, last_move, expanded, parent, keys, vals).
+def _astar(start_verts, rr, joint, lay, disc, disc_index, dense, table, keys, vals, max_nodes,
+           skip_seen, h_span):  # fmt: skip
+    """(status, depth, last_node, last_move, expanded, table, keys, vals).
 
     status 1: the goal is ``depth`` moves away, the last being ``last_move`` from ``last_node``;
-    0: unreachable; 2: more than ``max_nodes`` nodes reached first. The visited set holds the
-    move that first reached each node; the start holds ``n_moves`` (its marker).
+    0: unreachable (every reachable node expanded); 2: more than ``max_nodes`` nodes reached
+    first (``depth``: the f being expanded then); 3: a goal found above the least f (impossible
+    with this heuristic: a bug).
     """
     n = lay.n_robots
     n_moves = N_ACTIONS if rr else joint.shape[0]
-    start = rules.encode_state(start_verts, lay, disc_index) * (n if rr else 1)  # turn 0
+    width = n_moves + 1  # visited value (g + 1) * width + move
+    verts = np.empty((n + 1, 2), dtype=np.int64)
+    child = np.empty((n + 1, 2), dtype=np.int64)
+    rules.copy_vertices(start_verts, verts)
+    start = rules.encode_state(verts, lay, disc_index) * (n if rr else 1)  # turn 0
+    f0 = _heuristic(verts, rr, 0, lay)
     if dense:
-        parent[start] = n_moves
+        table[start] = width + n_moves
     else:
         s = _slot_of(keys, start)
         keys[s] = start
-        vals[s] = n_moves
+        vals[s] = width + n_moves
     seen = 1
-    frontier = np.empty(1024, dtype=np.int64)
-    frontier[0] = start
-    size = 1
-    nxt = np.empty(1024, dtype=np.int64)
-    out_nodes = np.empty((batch, n_moves), dtype=np.int64)
-    out_moves = np.empty((batch, n_moves), dtype=parent.dtype)
-    out_count = np.empty(batch, dtype=np.int64)
-    out_goal = np.empty(batch, dtype=np.int64)
-    depth = 0
+    # the bucket queue
+    head = np.full(64 * h_span, _EMPTY, dtype=np.int64)
+    pool_node = np.empty(1024, dtype=np.int64)
+    pool_next = np.empty(1024, dtype=np.int64)
+    pool_node[0] = start
+    pool_next[0] = _EMPTY
+    n_pool = 1
+    free = _EMPTY  # first reusable entry
+    head[f0] = 0  # the start: f = f0, h = f0
+    queued = 1
+    cursor = f0
     expanded = 0
-    while size > 0:
-        n_next = 0
-        for lo in range(0, size, batch):
-            count = min(batch, size - lo)
-            _expand_batch(
-                frontier[lo : lo + count], count, rr, joint, n_moves, lay, disc, disc_index,
-                dense, parent, keys, vals, skip_seen, n_chunks, out_nodes, out_moves, out_count,
-                out_goal,
-            )  # fmt: skip
-            for b in range(count):
-                expanded += 1
-                if out_goal[b] >= 0:
-                    return 1, depth + 1, frontier[lo + b], out_goal[b], expanded, parent, keys, vals
-                for k in range(out_count[b]):
-                    cnode = out_nodes[b, k]
-                    m = out_moves[b, k]
-                    if dense:
-                        if parent[cnode] != _UNSEEN:
-                            continue
-                        parent[cnode] = m
-                    else:
-                        slot = _slot_of(keys, cnode)
-                        if keys[slot] != _EMPTY:
-                            continue
-                        keys[slot] = cnode
-                        vals[slot] = m
-                        if 2 * (seen + 1) > keys.shape[0]:
-                            keys, vals = _grown(keys, vals)
-                    seen += 1
-                    if max_nodes > 0 and seen > max_nodes:
-                        return 2, depth + 1, -1, -1, expanded, parent, keys, vals
-                    nxt = _pushed(nxt, n_next, cnode)
-                    n_next += 1
-        frontier, nxt = nxt, frontier
-        size = n_next
-        depth += 1
-    return 0, -1, -1, -1, expanded, parent, keys, vals
+    while queued > 0:
+        while head[cursor] == _EMPTY:
+            cursor += 1
+        f = f0 + cursor // h_span
+        g = f - cursor % h_span
+        entry = head[cursor]
+        head[cursor] = pool_next[entry]
+        pool_next[entry] = free
+        free = entry
+        queued -= 1
+        node = pool_node[entry]
+        if _g_of(_get(dense, table, keys, vals, node), width) < g:
+            continue  # stale: the node was reached in fewer moves since
+        expanded += 1
+        code, turn = _split(node, rr, n)
+        next_turn = (turn + 1) % n if rr else 0
+        rules.decode_state_into(code, lay, disc, verts)
+        for m in range(n_moves):
+            if skip_seen:
+                guess = _displaced_code(verts, rr, turn, m, joint, lay, disc_index, child)
+                if guess >= 0:
+                    v = _get(dense, table, keys, vals, guess * n + next_turn if rr else guess)
+                    if 0 <= _g_of(v, width) <= g + 1:
+                        continue
+            outcome, _ = _apply(verts, rr, turn, m, joint, lay, child)
+            if outcome == GOAL:
+                # The tip was one cell away on its own move: h = 1, so g + 1 = f, and no node
+                # left open (every f ≥ this f) leads to the goal in fewer moves.
+                status = 1 if g + 1 == f else 3
+                return status, g + 1, node, m, expanded, table, keys, vals
+            if outcome != OK:
+                continue
+            ccode = rules.encode_state(child, lay, disc_index)
+            cnode = ccode * n + next_turn if rr else ccode
+            value = (g + 2) * width + m  # g + 1 moves
+            if dense:
+                v = table[cnode]
+                if 0 <= _g_of(v, width) <= g + 1:
+                    continue
+                table[cnode] = value
+            else:
+                slot = _slot_of(keys, cnode)
+                v = _UNSEEN if keys[slot] == _EMPTY else vals[slot]
+                if 0 <= _g_of(v, width) <= g + 1:
+                    continue
+                vals[slot] = value
+                if v == _UNSEEN:
+                    keys[slot] = cnode
+                    if 2 * (seen + 1) > keys.shape[0]:
+                        keys, vals = _grown(keys, vals)
+            if v == _UNSEEN:
+                seen += 1
+                if max_nodes > 0 and seen > max_nodes:
+                    return 2, f, -1, -1, expanded, table, keys, vals
+            h = _heuristic(child, rr, next_turn, lay)
+            bucket = (g + 1 + h - f0) * h_span + h
+            if bucket >= head.shape[0]:
+                bigger = np.full(max(2 * head.shape[0], bucket + 1), _EMPTY, dtype=np.int64)
+                bigger[: head.shape[0]] = head
+                head = bigger
+            if free != _EMPTY:
+                entry = free
+                free = pool_next[entry]
+            else:
+                if n_pool == pool_node.shape[0]:
+                    pool_node = _doubled(pool_node, n_pool)
+                    pool_next = _doubled(pool_next, n_pool)
+                entry = n_pool
+                n_pool += 1
+            pool_node[entry] = cnode
+            pool_next[entry] = head[bucket]
+            head[bucket] = entry
+            queued += 1
+            cursor = min(cursor, bucket)
+    return 0, -1, -1, -1, expanded, table, keys, vals
 
 
 # --------------------------------------------------------------------------- reading the path back
+#
+# Node t + 1 of the path (t moves from the start) holds g = t + 1 and the move m into it from its
+# parent; the parent's cells are the node's minus that move's displacement. Each step read back is
+# replayed through the kernel: ok is False if one does not reproduce the stored child, if a g is
+# not the one expected, or if the walk does not end at the start (a bug here, not in the rules).
 
 
 @njit(cache=True)
-def _path_round_robin(
-    last_node, last_action, depth, lay, disc, disc_index, dense, parent, keys, vals
-):
-    """The actions of the BFS-tree path start → last_node, then ``last_action``; (actions, ok).
-
-    Each step read back is replayed through the kernel; ok is False if one does not reproduce
-    the stored child (which would be a bug here, not in the rules).
-    """
+def _path_round_robin(last_node, last_action, depth, lay, disc, disc_index, dense, table, keys,
+                      vals):  # fmt: skip
+    """The actions of the path start → last_node, then ``last_action``; (actions, ok)."""
     n = lay.n_robots
+    width = N_ACTIONS + 1
     actions = np.empty(depth, dtype=np.int64)
     actions[depth - 1] = last_action
     verts = np.empty((n + 1, 2), dtype=np.int64)
@@ -315,8 +364,9 @@ def _path_round_robin(
     check = np.empty_like(verts)
     node = last_node
     for t in range(depth - 2, -1, -1):
-        a = _get(dense, parent, keys, vals, node)
-        if a < 0 or a >= N_ACTIONS:
+        v = _get(dense, table, keys, vals, node)
+        a = v % width
+        if _g_of(v, width) != t + 1 or a >= N_ACTIONS:
             return actions, False
         actions[t] = a
         code = node // n
@@ -332,14 +382,15 @@ def _path_round_robin(
         if outcome != OK or rules.encode_state(check, lay, disc_index) != code:
             return actions, False
         node = pcode * n + robot
-    return actions, _get(dense, parent, keys, vals, node) == N_ACTIONS
+    return actions, node % n == 0 and _get(dense, table, keys, vals, node) == width + N_ACTIONS
 
 
 @njit(cache=True)
-def _path_joint(last_code, last_j, depth, lay, disc, disc_index, joint, dense, parent, keys, vals):
-    """Joint-action indices of the BFS-tree path start → last_code, then ``last_j``; (path, ok)."""
+def _path_joint(last_code, last_j, depth, lay, disc, disc_index, joint, dense, table, keys, vals):
+    """Joint-action indices of the path start → last_code, then ``last_j``; (path, ok)."""
     n = lay.n_robots
     n_joint = joint.shape[0]
+    width = n_joint + 1
     path = np.empty(depth, dtype=np.int64)
     path[depth - 1] = last_j
     verts = np.empty((n + 1, 2), dtype=np.int64)
@@ -347,8 +398,9 @@ def _path_joint(last_code, last_j, depth, lay, disc, disc_index, joint, dense, p
     check = np.empty_like(verts)
     code = last_code
     for t in range(depth - 2, -1, -1):
-        j = _get(dense, parent, keys, vals, code)
-        if j < 0 or j >= n_joint:
+        v = _get(dense, table, keys, vals, code)
+        j = v % width
+        if _g_of(v, width) != t + 1 or j >= n_joint:
             return path, False
         path[t] = j
         rules.decode_state_into(code, lay, disc, verts)
@@ -363,24 +415,26 @@ def _path_joint(last_code, last_j, depth, lay, disc, disc_index, joint, dense, p
         if outcome != OK or rules.encode_state(check, lay, disc_index) != code:
             return path, False
         code = pcode
-    return path, _get(dense, parent, keys, vals, code) == n_joint
+    return path, _get(dense, table, keys, vals, code) == width + n_joint
 
 
 # --------------------------------------------------------------------------- the Python API
 
 
-def _visited_storage(n_nodes: int, dtype: type, dense: bool | None) -> tuple[bool, Any, Any, Any]:
-    itemsize = np.dtype(dtype).itemsize
+def _visited_storage(n_nodes: int, dense: bool | None) -> tuple[bool, Any, Any, Any]:
+    """(dense, table, keys, vals): a dense int64 table of n_nodes values (0 unseen) when
+    ``dense`` or, for None, when it fits :data:`DENSE_LIMIT_BYTES`; else a small hash set."""
     if dense is None:
-        dense = n_nodes * itemsize <= DENSE_LIMIT_BYTES
+        dense = 8 * n_nodes <= DENSE_LIMIT_BYTES
     if dense:
-        parent = np.full(n_nodes, _UNSEEN, dtype=dtype)
-        return True, parent, np.full(1, _EMPTY, dtype=np.int64), np.empty(1, dtype=dtype)
+        # np.zeros: the pages no node touches are never materialized
+        table = np.zeros(n_nodes, dtype=np.int64)
+        return True, table, np.full(1, _EMPTY, dtype=np.int64), np.empty(1, dtype=np.int64)
     return (
         False,
-        np.empty(1, dtype=dtype),
+        np.empty(1, dtype=np.int64),
         np.full(1 << 10, _EMPTY, dtype=np.int64),
-        np.empty(1 << 10, dtype=dtype),
+        np.empty(1 << 10, dtype=np.int64),
     )
 
 
@@ -394,7 +448,7 @@ def _finish(kind, status, depth, n_robots, actions, expanded, seconds, max_nodes
     if status == 2:
         raise SearchLimitError(
             f"{kind} search reached more than max_nodes = {max_nodes} nodes "
-            f"(depth {depth}) without finding the goal"
+            f"(expanding nodes with f = g + h = {depth}) without finding the goal"
         )
     if status == 0:
         return SearchResult(kind, -1, None, (), expanded, seconds, False)
@@ -406,29 +460,30 @@ def _search(task: HoseTask, rr: bool, dense: bool | None, max_nodes: int, skip_s
     n = task.n_robots
     kind = "round_robin" if rr else "joint"
     joint = joint_actions(n) if not rr else np.zeros((1, n), dtype=np.int64)
-    n_moves = N_ACTIONS if rr else joint.shape[0]
     n_nodes = task.n_states * (n if rr else 1)
     if n_nodes >= 2**63:
         raise ValueError(f"{n_nodes} {kind} nodes do not fit 64-bit keys")
-    dtype = np.int8 if n_moves < 127 else np.int16 if n_moves < 32767 else np.int32
-    t0 = time.perf_counter()
-    is_dense, parent, keys, vals = _visited_storage(n_nodes, dtype, dense)
     lay, disc, disc_index = task.layout, task.disc, task.disc_index
-    batch = max(256, (1 << 21) // n_moves)
-    status, depth, last, last_move, expanded, parent, keys, vals = _bfs(
-        task.start_vertices, rr, joint, lay, disc, disc_index, is_dense, parent, keys, vals,
-        max_nodes, skip_seen, batch, 8 * numba.get_num_threads(),
+    goal_far = task.half_width + abs(task.goal[0]) + task.half_height + abs(task.goal[1])
+    h_span = (goal_far * n if rr else goal_far) + 1  # every h is < h_span
+    t0 = time.perf_counter()
+    is_dense, table, keys, vals = _visited_storage(n_nodes, dense)
+    status, depth, last, last_move, expanded, table, keys, vals = _astar(
+        task.start_vertices, rr, joint, lay, disc, disc_index, is_dense, table, keys, vals,
+        max_nodes, skip_seen, h_span,
     )  # fmt: skip
+    if status == 3:
+        raise AssertionError(f"{kind} search found the goal above the least f (a bug)")
     actions: list[Any] = []
     if status == 1:
         if rr:
             path, ok = _path_round_robin(
-                last, last_move, depth, lay, disc, disc_index, is_dense, parent, keys, vals
+                last, last_move, depth, lay, disc, disc_index, is_dense, table, keys, vals
             )
             actions = [int(a) for a in path]
         else:
             path, ok = _path_joint(
-                last, last_move, depth, lay, disc, disc_index, joint, is_dense, parent, keys, vals
+                last, last_move, depth, lay, disc, disc_index, joint, is_dense, table, keys, vals
             )
             actions = [tuple(int(a) for a in joint[j]) for j in path]
         if not ok:
@@ -454,10 +509,11 @@ def fewest_round_robin_moves(
     the move-optimal one always has fewest cycles.)
 
     ``dense``: force (True) or forbid (False) the dense visited array; None picks it when
-    N · D^N bytes ≤ :data:`DENSE_LIMIT_BYTES`. ``max_nodes`` > 0 raises
+    8 · N · D^N bytes ≤ :data:`DENSE_LIMIT_BYTES`. ``max_nodes`` > 0 raises
     :class:`SearchLimitError` once more nodes than that have been reached. ``skip_seen``: do not
-    call the kernel for a move whose displaced cells form a node already reached (it could add
-    nothing: a reached node is never the goal); the result is the same either way, only faster.
+    call the kernel for a move whose displaced cells form a node already reached in as few moves
+    (it could add nothing: a reached node is never the goal); the result is the same either way,
+    only faster. ``states_expanded`` counts the nodes A* expanded (tried every move of).
     """
     return _search(task, True, dense, max_nodes, skip_seen)
 
@@ -487,9 +543,7 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m drrql.search [--no-joint]``: the paper task's optimum, with and without the
     crossing check, as JSON on stdout."""
     parser = argparse.ArgumentParser(prog="python -m drrql.search", description=main.__doc__)
-    parser.add_argument(
-        "--no-joint", action="store_true", help="skip the joint search (minutes on few cores)"
-    )
+    parser.add_argument("--no-joint", action="store_true", help="skip the joint search")
     args = parser.parse_args(argv)
     tasks = {
         "paper": HoseTask(),
