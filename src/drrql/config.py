@@ -21,6 +21,7 @@ Presets (docs/spec.md §2.8):
 from __future__ import annotations
 
 import dataclasses
+import math
 import numbers
 from dataclasses import dataclass, field
 from typing import Any
@@ -30,6 +31,7 @@ from .learners import registry
 from .task import HoseTask, task_fields
 
 EXPLORATIONS = ("softmax", "epsilon")
+PLANS = ("prioritized", "dyna", "none")
 
 
 @dataclass(frozen=True)
@@ -89,6 +91,37 @@ class LearnerConfig:
     """Hysteretic Q-learning's rate for negative TD errors, β in [0, α]; None means α/10."""
     coordination_edges: tuple[tuple[int, ...], ...] | None = None
     """Coordinated RL's coordination graph as factor scopes of 0-based robots; None: the hose chain."""
+    # drrql-plus (docs/spec.md §6); every other learner ignores these fields
+    plan: str = "prioritized"
+    """drrql-plus backups between turns: "prioritized" (sweeping), "dyna" (random replay), "none"."""
+    plan_budget: int = 20
+    """drrql-plus: backups (rows swept, or pairs replayed) after each of a robot's real cycles."""
+    plan_gamma: float = 0.99
+    """drrql-plus: the discount γ_p per local move its planning uses (returns are reported at γ)."""
+    plan_threshold: float = 1e-6
+    """drrql-plus: smallest value change that is propagated to predecessors."""
+    directed: bool = True
+    """drrql-plus: directed exploration (optimism and novelty) instead of the Soft-Max schedule."""
+    novelty: float = 1.0
+    """drrql-plus: β, the novelty bonus β/√n(tip cell) of a cycle's end state (its own counts)."""
+    optimism: float = 0.05
+    """drrql-plus: U; a safe action a robot never tried in a state is worth U·β (planning and
+    acting alike), so a robot tries what it never tried before going round known states."""
+    explore_fraction: float = 0.5
+    """drrql-plus: β and U fall linearly to 0 over this fraction of the episodes."""
+    optimistic_cycles: bool = True
+    """drrql-plus: while no noise is seen, a pair's value is its best cycle seen (else the mean)."""
+    model_memory: float = 1.0
+    """drrql-plus: old cycle-model weights decay by this factor at each new observation."""
+    cycle_slots: int = 4
+    """drrql-plus: successors kept per (state, action) in the cycle model (the lightest is replaced)."""
+    noise_proof_vetoes: bool = True
+    """drrql-plus: the confidence veto rule (first failure until noise is seen, then a Wilson
+    bound) instead of the threshold rule."""
+    veto_z: float = 1.64
+    """drrql-plus: z of the Wilson bound of the confidence veto rule."""
+    veto_confidence: float = 0.5
+    """drrql-plus: a pair is vetoed while its failure rate's Wilson lower bound reaches this."""
 
     def __post_init__(self) -> None:
         registry.get(self.learner)  # an unknown name is a ConfigError naming the field
@@ -153,6 +186,7 @@ class LearnerConfig:
                     f"{self.coordination_edges!r} is not a list of robot tuples",
                 ) from None
             object.__setattr__(self, "coordination_edges", edges)
+        self._check_plus_fields()
         if self.vetoes is not None and not isinstance(self.vetoes, bool):
             raise ConfigError(
                 "vetoes", f"{self.vetoes!r} is not allowed; must be true, false or unset"
@@ -163,6 +197,45 @@ class LearnerConfig:
                 "eligibility traces need the TD errors of every robot: use the communication-free "
                 "(drrql, drrql-msav) or centralized learner, or lam = 0",
             )
+
+    def _check_plus_fields(self) -> None:
+        """drrql-plus's fields: every number finite and inside its stated range."""
+        for name, lo, hi, lo_open in (
+            ("plan_gamma", 0.0, 1.0, True),
+            ("plan_threshold", 0.0, 1.0, False),
+            ("novelty", 0.0, 1e6, False),
+            ("optimism", 0.0, 1e6, False),
+            ("explore_fraction", 0.0, 1.0, False),
+            ("model_memory", 0.0, 1.0, True),
+            ("veto_z", 0.0, 10.0, True),
+            ("veto_confidence", 0.0, 1.0, True),
+        ):
+            value = _number(self, name)
+            if not (lo < value <= hi if lo_open else lo <= value <= hi):
+                raise ConfigError(
+                    name,
+                    f"{value} is not allowed; must lie in {'(' if lo_open else '['}{lo}, {hi}]",
+                )
+        for name, lo, hi in (("plan_budget", 0, 100_000), ("cycle_slots", 1, 64)):
+            value = getattr(self, name)
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, numbers.Integral)
+                or not lo <= value <= hi
+            ):
+                raise ConfigError(
+                    name, f"{value!r} is not allowed; must be an integer in {lo} … {hi}"
+                )
+            object.__setattr__(self, name, int(value))
+        if self.plan not in PLANS:
+            raise ConfigError(
+                "plan", f"{self.plan!r} is not allowed; choose one of {', '.join(PLANS)}"
+            )
+        for name in ("directed", "optimistic_cycles", "noise_proof_vetoes"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(
+                    name, f"{getattr(self, name)!r} is not allowed; must be true or false"
+                )
 
     @property
     def spec(self) -> registry.LearnerSpec:
@@ -187,9 +260,12 @@ class LearnerConfig:
 
 
 def _number(cfg: Any, name: str) -> float:
+    """A real field as a float (set back on the frozen config); refuses non-numbers and ±inf/nan."""
     value = getattr(cfg, name)
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ConfigError(name, f"{value!r} is not a number")
+    if not math.isfinite(float(value)):
+        raise ConfigError(name, f"{value!r} is not allowed; must be a finite number")
     object.__setattr__(cfg, name, float(value))
     return float(value)
 

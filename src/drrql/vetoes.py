@@ -17,10 +17,17 @@ tries; module m's keys start at ``base[m]`` (:func:`module_bases`), and :func:`k
 saved with the tables so that a file records which key is which.
 
 When a robot's own move ends in a UTS, every module fed by a violated class counts a failure of
-(its key before the move, the commanded action); every move counts a try. A pair is vetoed once
-it has failed and its failure rate reaches ``threshold`` (0 = at the first failure, which is proof
-in the deterministic task) [ours]. ``none`` is never vetoed: a robot that does not move breaks
-nothing. The arrays are dense per robot (small: 2,827 keys × 5 actions on the paper's task).
+(its key before the move, the commanded action); every move counts a try. ``none`` is never
+vetoed: a robot that does not move breaks nothing. The arrays are dense per robot (small: 2,827
+keys × 5 actions on the paper's task). Two rules decide whether a pair is vetoed [ours]:
+
+* **threshold** (``z = 0``; the D-RR-QL family): vetoed once it has failed and its failure rate
+  f/n reaches ``threshold`` (0 = at the first failure, which is proof in the deterministic task);
+* **confidence** (``z > 0``; drrql-plus, docs/spec.md §6): while the robot has seen no sign of
+  noise, the first failure vetoes (proof); once it has (``noisy``: the same own move from the same
+  state gave two outcomes), a pair is vetoed only while the Wilson lower bound of its failure
+  rate at ``z`` standard deviations reaches ``threshold``, so one slip does not veto a safe action
+  forever and a pair vetoed on thin evidence is tried again.
 
 Adding a module: one row of :data:`MODULES` (name, the classes that feed it, its key-space size)
 and one key function, called in :func:`module_keys` at the row's position.
@@ -168,20 +175,42 @@ def module_keys(verts, robot, flags, lay, disc_index, base):
 
 
 @njit(cache=True, inline="always")
-def _vetoed(fails, tries, robot, key, a, threshold) -> bool:
-    f = fails[robot, key, a]
-    return f > 0 and f >= threshold * tries[robot, key, a]
+def wilson_lower(failures, trials, z) -> float:
+    """The Wilson score interval's lower end for failures/trials at z standard deviations."""
+    if trials == 0:
+        return 0.0
+    n = float(trials)
+    p = failures / n
+    z2 = z * z
+    centre = p + z2 / (2.0 * n)
+    spread = z * np.sqrt(p * (1.0 - p) / n + z2 / (4.0 * n * n))
+    return (centre - spread) / (1.0 + z2 / n)
+
+
+@njit(cache=True, inline="always")
+def is_vetoed(f, n, threshold, z, noisy) -> bool:
+    """The veto rule on one pair's failures f of n tries (see the module docstring)."""
+    if f == 0:
+        return False
+    if z == 0.0:
+        return f >= threshold * n
+    if not noisy:
+        return True
+    return wilson_lower(f, n, z) >= threshold
 
 
 @njit(cache=True)
-def allowed_actions(fails, tries, base, robot, verts, flags, lay, disc_index, threshold) -> int:
+def allowed_actions(
+    fails, tries, base, robot, verts, flags, lay, disc_index, threshold, z, noisy
+) -> int:
     """Bit mask of the actions no module of robot vetoes in state ``verts`` (``none`` always)."""
     keys = module_keys(verts, robot, flags, lay, disc_index, base)
     allowed = 1 << NONE
     for a in range(NONE):
         vetoed = False
         for m in range(len(keys)):
-            if _vetoed(fails, tries, robot, keys[m], a, threshold):
+            k = keys[m]
+            if is_vetoed(fails[robot, k, a], tries[robot, k, a], threshold, z, noisy):
                 vetoed = True
                 break
         if not vetoed:
@@ -202,14 +231,21 @@ def record(fails, tries, base, robot, verts, flags, lay, disc_index, action, bit
             fails[robot, keys[m], action] += 1
 
 
-def vetoed_pairs(vetoes: Vetoes, threshold: float) -> np.ndarray:
-    """(N, K, 5) bool: the pairs the rule vetoes."""
-    return (vetoes.fails > 0) & (vetoes.fails >= threshold * vetoes.tries)
+def vetoed_pairs(vetoes: Vetoes, threshold: float, z: float = 0.0, noisy: Any = None) -> np.ndarray:
+    """(N, K, 5) bool: the pairs the rule vetoes (``noisy``: (N,) flags, for ``z > 0``)."""
+    f, n = vetoes.fails, vetoes.tries
+    if z == 0.0:
+        return (f > 0) & (f >= threshold * n)
+    noisy = np.zeros(f.shape[0], dtype=bool) if noisy is None else np.asarray(noisy, dtype=bool)
+    lower = np.vectorize(wilson_lower.py_func, otypes=[float])(f, n, z)
+    return (f > 0) & (~noisy[:, None, None] | (lower >= threshold))
 
 
-def count_vetoes(vetoes: Vetoes, task, threshold: float) -> dict[str, int]:
+def count_vetoes(
+    vetoes: Vetoes, task, threshold: float, z: float = 0.0, noisy: Any = None
+) -> dict[str, int]:
     """Number of vetoed (key, action) pairs per module, all robots together."""
-    vetoed = vetoed_pairs(vetoes, threshold)
+    vetoed = vetoed_pairs(vetoes, threshold, z, noisy)
     ends = np.cumsum((0, *module_sizes(task)))
     return {
         name: int(vetoed[:, ends[m] : ends[m + 1]].sum()) for m, name in enumerate(MODULE_NAMES)

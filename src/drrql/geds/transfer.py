@@ -123,8 +123,8 @@ def evaluate_geds(
         i = step % task.n_robots
         code = encode_state(world.verts, lay, disc_index)
         action = greedy_action(
-            t.keys, t.rowmap, t["q"], t["flags"], v.fails, v.tries, v.base, p, world.verts, code,
-            i, lay, disc_index, scratch, rng,
+            t.keys, t.rowmap, t["q"], t["flags"], v.fails, v.tries, v.base, learner.veto_noisy, p,
+            world.verts, code, i, lay, disc_index, scratch, rng,
         )  # fmt: skip
         outcome, _, reward = world.local_move(i, int(slip_action(action, lay, rng)))
         ret += discount * reward
@@ -144,6 +144,7 @@ def train_episode(learner, world, episode, rng, outcomes) -> None:
     q, flags = t["q"], t["flags"]
     mn, mc, mr = t["model_next"], t["model_count"], t["model_reward"]
     vf, vt, vb = learner.vetoes
+    noisy = learner.veto_noisy
     tp, te, tl = learner.trace_pair, learner.trace_e, learner.trace_len
     counters, tip_seen = learner.counters, learner.tip_seen
     n = task.n_robots
@@ -161,7 +162,7 @@ def train_episode(learner, world, episode, rng, outcomes) -> None:
     for step in range(task.max_cycles * n):
         i = step % n
         row = row_of(keys, rowmap, size, flags, p.variant, verts, code, i, lay, scratch)
-        allowed = safe_actions(vf, vt, vb, p, verts, i, flags[i, row], lay, disc_index)
+        allowed = safe_actions(vf, vt, vb, noisy, p, verts, i, flags[i, row], lay, disc_index)
         if pend.row[i] >= 0:
             target = pend.ret[i] + p.bootstrap_discount * max_allowed(q[i, row], allowed)
             td_update(q, i, pend.row[i], pend.action[i], target, p, tp, te, tl)
@@ -196,7 +197,7 @@ def train_episode(learner, world, episode, rng, outcomes) -> None:
         mark_tip(verts, lay, tip_seen, counters)
     if not terminal and pend.row[0] >= 0:
         row = row_of(keys, rowmap, size, flags, p.variant, verts, code, 0, lay, scratch)
-        allowed = safe_actions(vf, vt, vb, p, verts, 0, flags[0, row], lay, disc_index)
+        allowed = safe_actions(vf, vt, vb, noisy, p, verts, 0, flags[0, row], lay, disc_index)
         target = pend.ret[0] + p.bootstrap_discount * max_allowed(q[0, row], allowed)
         td_update(q, 0, pend.row[0], pend.action[0], target, p, tp, te, tl)
     world.reset()

@@ -89,6 +89,12 @@ LEARNERS: tuple[LearnerSpec, ...] = (
         options={"variant": "centralized"}, defaults={"vetoes": True}, colour="#8c564b",
     ),
     LearnerSpec(
+        "drrql-plus", "round_robin", "drrql-plus", "drrql.learners.plus.shell:PlusLearner",
+        "D-RR-QL's robots with their own cycle models: prioritized sweeping, directed "
+        "exploration, noise-proof vetoes (beyond the paper)",
+        defaults={"vetoes": True}, colour="#000000",
+    ),
+    LearnerSpec(
         "team-ql", "joint", "Team-QL", "drrql.learners.joint.team_ql:TeamQLearner",
         "Team Q-learning (Littman 2001): one Q over states × 5^N joint actions",
         colour="#d62728",

@@ -87,6 +87,7 @@ def composed_actions(lay, disc, disc_index, p, code0, arrays, actions, buffers):
                 arrays.veto_fails,
                 arrays.veto_tries,
                 arrays.veto_base,
+                arrays.veto_noisy,
                 p,
                 verts,
                 i,

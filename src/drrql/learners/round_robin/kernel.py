@@ -58,6 +58,8 @@ from ...vetoes import ALL_ACTIONS, allowed_actions, record
 from ..base import FIRST_TRAIN_GOAL, LOCAL_MOVES, TRAIN_GOALS, mark_tip
 
 COMMUNICATION_FREE, COMMUNICATING, CENTRALIZED = 0, 1, 2
+#: drrql-plus: every robot's own table holds every robot's nodes, keyed by state · N + robot.
+REPLICATED = 3
 UTS_CODE = -2  # model: the move ended in an undesired terminal state
 
 
@@ -79,6 +81,7 @@ class RRParams(NamedTuple):
     temp_min: float
     n_episodes: int
     veto_threshold: float
+    veto_z: float  # 0: the threshold rule; > 0: the confidence rule (drrql.vetoes)
     optimistic: bool
     update_on_failure: bool
     goal_bootstrap: bool
@@ -100,6 +103,7 @@ class RRArrays(NamedTuple):
     veto_fails: np.ndarray  # (N, keys, 5) int32, see drrql.vetoes
     veto_tries: np.ndarray  # (N, keys, 5) int32
     veto_base: np.ndarray  # (modules,) int64 first key of each veto module
+    veto_noisy: np.ndarray  # (N,) bool: the robot has seen its own move give two outcomes
     trace_pair: np.ndarray  # (owners, max_traces) int64: row · 5 + action
     trace_e: np.ndarray  # (owners, max_traces) float64
     trace_len: np.ndarray  # (owners,) int64
@@ -135,7 +139,7 @@ def owner_of(variant, robot):
 
 @njit(cache=True, inline="always")
 def key_of(variant, code, robot, n):
-    return code * n + robot if variant == CENTRALIZED else code
+    return code * n + robot if variant in (CENTRALIZED, REPLICATED) else code
 
 
 @njit(cache=True)
@@ -200,13 +204,16 @@ def row_of(keys, rowmap, size, flags, variant, verts, code, robot, lay, scratch)
 
 
 @njit(cache=True, inline="always")
-def safe_actions(veto_fails, veto_tries, veto_base, p, verts, robot, flags, lay, disc_index):
+def safe_actions(
+    veto_fails, veto_tries, veto_base, veto_noisy, p, verts, robot, flags, lay, disc_index
+):
     """A^e: the non-vetoed actions of robot in ``verts`` (all five without vetoes)."""
     if not p.vetoes:
         return ALL_ACTIONS
     return allowed_actions(
-        veto_fails, veto_tries, veto_base, robot, verts, flags, lay, disc_index, p.veto_threshold
-    )
+        veto_fails, veto_tries, veto_base, robot, verts, flags, lay, disc_index,
+        p.veto_threshold, p.veto_z, veto_noisy[robot],
+    )  # fmt: skip
 
 
 # --------------------------------------------------------------------------- per-move steps
@@ -270,8 +277,8 @@ def train_episode(lay, disc_index, start, p, episode, rng, arrays, pend, buffers
             arrays.keys, arrays.rowmap, arrays.size, flags, variant, verts, code, i, lay, scratch
         )
         allowed = safe_actions(
-            arrays.veto_fails, arrays.veto_tries, arrays.veto_base, p, verts, i, flags[owner, row], lay,
-            disc_index,
+            arrays.veto_fails, arrays.veto_tries, arrays.veto_base, arrays.veto_noisy, p, verts, i,
+            flags[owner, row], lay, disc_index,
         )  # fmt: skip
         if variant == COMMUNICATION_FREE and pend.row[i] >= 0:  # robot i's cycle closes: Eq. 12
             target = pend.ret[i] + p.bootstrap_discount * max_allowed(q[owner, row], allowed)
@@ -345,8 +352,8 @@ def train_episode(lay, disc_index, start, p, episode, rng, arrays, pend, buffers
             )
             o_next = owner_of(variant, j)
             allowed_next = safe_actions(
-                arrays.veto_fails, arrays.veto_tries, arrays.veto_base, p, new, j, flags[o_next, row_next], lay,
-                disc_index,
+                arrays.veto_fails, arrays.veto_tries, arrays.veto_base, arrays.veto_noisy, p, new,
+                j, flags[o_next, row_next], lay, disc_index,
             )  # fmt: skip
             if learn:
                 target = reward + p.gamma * max_allowed(q[o_next, row_next], allowed_next)
@@ -362,6 +369,7 @@ def train_episode(lay, disc_index, start, p, episode, rng, arrays, pend, buffers
             arrays.veto_fails,
             arrays.veto_tries,
             arrays.veto_base,
+            arrays.veto_noisy,
             p,
             verts,
             0,
@@ -395,8 +403,8 @@ def train_episodes(lay, disc_index, start, p, first_episode, last_episode, rng, 
 
 @njit(cache=True)
 def greedy_action(
-    keys, rowmap, q, flags, veto_fails, veto_tries, veto_base, p, verts, code, robot, lay,
-    disc_index, scratch, rng,
+    keys, rowmap, q, flags, veto_fails, veto_tries, veto_base, veto_noisy, p, verts, code, robot,
+    lay, disc_index, scratch, rng,
 ):  # fmt: skip
     """The greedy action of robot over its safe actions, ties to the lowest (tables untouched)."""
     owner = owner_of(p.variant, robot)
@@ -408,7 +416,7 @@ def greedy_action(
         robot_flags = obstacle_flags(verts, robot, lay, scratch)
         values = np.zeros(N_ACTIONS)
     allowed = safe_actions(
-        veto_fails, veto_tries, veto_base, p, verts, robot, robot_flags, lay, disc_index
+        veto_fails, veto_tries, veto_base, veto_noisy, p, verts, robot, robot_flags, lay, disc_index
     )
     return greedy(values, allowed, rng, True)
 
@@ -428,8 +436,9 @@ def evaluate_round_robin(lay, disc_index, start, p, max_cycles, rng, arrays):
     for t in range(max_cycles * n):
         i = t % n
         action = greedy_action(
-            arrays.keys, arrays.rowmap, arrays.q, arrays.flags, arrays.veto_fails, arrays.veto_tries, arrays.veto_base, p, verts,
-            code, i, lay, disc_index, scratch, rng,
+            arrays.keys, arrays.rowmap, arrays.q, arrays.flags, arrays.veto_fails,
+            arrays.veto_tries, arrays.veto_base, arrays.veto_noisy, p, verts, code, i, lay,
+            disc_index, scratch, rng,
         )  # fmt: skip
         executed = slip_action(action, lay, rng)
         outcome, bits = local_move_into(verts, i, executed, lay, new)

@@ -68,6 +68,7 @@ def make_params(task: Any, cfg: Any, variant_name: str = "communication_free") -
         temp_min=temp_min,
         n_episodes=cfg.episodes,
         veto_threshold=cfg.veto_threshold,
+        veto_z=0.0,
         optimistic=cfg.optimistic,
         update_on_failure=cfg.update_on_failure,
         goal_bootstrap=cfg.goal_bootstrap,
@@ -105,6 +106,7 @@ class RoundRobinLearner(TrainingRecord):
             rows=rows,
         )
         self.vetoes = new_vetoes(task)
+        self.veto_noisy = np.zeros(n, dtype=np.bool_)  # the threshold rule ignores it
         self.trace_pair = np.zeros((owners, cfg.max_traces), dtype=np.int64)
         self.trace_e = np.zeros((owners, cfg.max_traces))
         self.trace_len = np.zeros(owners, dtype=np.int64)
@@ -116,7 +118,7 @@ class RoundRobinLearner(TrainingRecord):
         t, v = self.table, self.vetoes
         return RRArrays(
             t.keys, t.rowmap, t.size, t["q"], t["flags"], t["model_next"], t["model_count"],
-            t["model_reward"], v.fails, v.tries, v.base, self.trace_pair, self.trace_e,
+            t["model_reward"], v.fails, v.tries, v.base, self.veto_noisy, self.trace_pair, self.trace_e,
             self.trace_len, self.tip_seen, self.counters,
         )  # fmt: skip
 

@@ -1,0 +1,13 @@
+"""drrql-plus, the learner beyond the paper (docs/spec.md §6): D-RR-QL's distributed round-robin
+structure — one table, one model and one veto set per robot, turns in order, no messages while
+learning — with model-based backups (prioritized sweeping or Dyna-Q over each robot's own cycle
+model), directed exploration (optimism and a novelty bonus from its own counts) and vetoes that
+survive noise.
+
+- :mod:`.kernel` — the compiled training loop, the backups and the priority queue;
+- :mod:`.shell` — :class:`PlusLearner`, the class the protocol drives.
+"""
+
+from .shell import PlusLearner, make_plus_params
+
+__all__ = ["PlusLearner", "make_plus_params"]
