@@ -52,13 +52,31 @@ def test_same_seed_same_files(tmp_path):
 
 def test_train_refuses_a_non_empty_folder_unless_overwrite(tmp_path, capsys):
     out = tmp_path / "run"
-    out.mkdir()
-    (out / "keep.txt").write_text("x")
     args = ["train", "--episodes", "500", "--out", str(out), "--no-progress", *TINY]
+    assert main(args) == 0
+    before = (out / "manifest.json").read_bytes()
     assert main(args) == 2
     assert "--overwrite" in capsys.readouterr().err
-    assert main([*args, "--overwrite"]) == 0
-    assert not (out / "keep.txt").exists()
+    assert main(["--overwrite" if a == "--no-progress" else a for a in args] + ["alpha=0.2"]) == 0
+    assert (out / "manifest.json").read_bytes() != before  # a train run folder is replaced
+
+
+def test_train_overwrite_refuses_a_folder_that_is_not_a_train_run(tmp_path, capsys):
+    """--overwrite replaces only a 'drrql train' run folder: never other files, never an
+    experiment (its experiment.json, or one of its runs)."""
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "keep.txt").write_text("x")
+    args = ["train", "--episodes", "500", "--no-progress", "--overwrite", *TINY]
+    assert main([*args, "--out", str(other)]) == 2
+    assert "not a run folder" in capsys.readouterr().err
+    assert (other / "keep.txt").read_text() == "x"
+    sweep = tmp_path / "sweep"
+    sweep.mkdir()
+    (sweep / "experiment.json").write_text("{}")
+    assert main([*args, "--out", str(sweep)]) == 2
+    assert "experiment folder" in capsys.readouterr().err
+    assert sorted(p.name for p in sweep.iterdir()) == ["experiment.json"]
 
 
 @pytest.mark.parametrize(

@@ -159,10 +159,11 @@ def test_rerun_skips_finished_runs(tmp_path):
     exp = load_experiment(str(write(tmp_path, SMALL.format(episodes=500))))
     lines: list[str] = []
     run_experiment(exp, tmp_path / "o", workers=1, progress=False, echo=lines.append)
-    assert len(lines) == 6
+    assert lines[0].startswith("small: 6 runs, 0 already done, 6 to go; 3,000 training episodes")
+    assert "estimate" in lines[0] and len(lines) == 7
     lines.clear()
     run_experiment(exp, tmp_path / "o", workers=1, progress=False, echo=lines.append)
-    assert lines == ["6 of 6 runs already done; 0 to go"]
+    assert lines == ["small: 6 runs, 6 already done, 0 to go"]
 
 
 def test_a_shipped_name_wins_over_a_folder_of_that_name(tmp_path, monkeypatch):

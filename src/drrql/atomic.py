@@ -72,3 +72,54 @@ def atomic_write(path: str | os.PathLike[str], data: str | bytes) -> Path:
     with atomic_path(path) as tmp:
         write_file(tmp, data)
     return Path(path)
+
+
+def fsync_dir(path: str | os.PathLike[str]) -> None:
+    """Flush a folder's entries (a rename into it) to disk, where the platform allows it."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def is_temp_of(name: str, stem: str) -> bool:
+    """Whether ``name`` is a temporary sibling this module writes for the file or folder
+    ``stem`` (``.<stem>.tmp-<pid>`` with an optional suffix), and nothing else."""
+    prefix = f".{stem}{TMP_MARK}"
+    if not name.startswith(prefix):
+        return False
+    rest = name[len(prefix) :]
+    digits = len(rest) - len(rest.lstrip("0123456789"))
+    return digits > 0 and rest[digits:] == Path(stem).suffix
+
+
+def writable_problem(path: str | os.PathLike[str]) -> str | None:
+    """Why ``path`` (a file or folder still to be created or replaced) cannot be written, or None.
+
+    The nearest existing folder above it must be a folder this process can create files in;
+    that is tried for real (a probe file is created and removed), since permission bits do not
+    tell the whole story (read-only mounts, root, ACLs).
+    """
+    path = Path(os.path.abspath(path))
+    ancestor = path.parent
+    while not ancestor.exists():
+        if ancestor.parent == ancestor:
+            break
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        return f"{ancestor} is not a folder"
+    import tempfile
+
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".drrql-probe{TMP_MARK}", dir=ancestor)
+    except OSError as err:
+        return f"cannot create files in {ancestor}: {err.strerror or err}"
+    os.close(fd)
+    os.unlink(probe)
+    return None

@@ -26,7 +26,7 @@ import numbers
 from dataclasses import dataclass, field
 from typing import Any
 
-from .errors import ConfigError
+from .errors import ConfigError, shown
 from .learners import registry
 from .task import HoseTask, task_fields
 
@@ -140,20 +140,35 @@ class LearnerConfig:
                     f"{value} is not allowed; must lie in {'(' if lo_open else '['}{lo}, {hi}]",
                 )
         for name in ("tau0", "tau_min"):
-            if _number(self, name) <= 0:
-                raise ConfigError(name, f"{getattr(self, name)} is not allowed; must be > 0")
-        for name, lo in (
-            ("max_traces", 1),
-            ("episodes", 1),
-            ("eval_start", 1),
-            ("eval_every", 1),
-            ("eval_cycles", 1),
-            ("eval_episodes", 0),
-        ):
+            value = _number(self, name)
+            if not 0 < value <= MAX_TEMPERATURE:
+                raise ConfigError(
+                    name, f"{value} is not allowed; must lie in (0, {MAX_TEMPERATURE:g}]"
+                )
+        for name, lo, hi in INTEGER_BOUNDS:
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < lo:
-                raise ConfigError(name, f"{value!r} is not allowed; must be an integer ≥ {lo}")
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, numbers.Integral)
+                or not lo <= int(value) <= hi
+            ):
+                raise ConfigError(
+                    name, f"{shown(value)} is not allowed; must be an integer in {lo} … {hi:,}"
+                )
             object.__setattr__(self, name, int(value))
+        points = (
+            (self.episodes - self.eval_start) // self.eval_every + 1
+            if self.episodes >= self.eval_start
+            else 0
+        )
+        if points * (self.eval_episodes or 10) > MAX_EVALUATIONS:
+            raise ConfigError(
+                "eval_every",
+                f"{self.eval_every} gives {points:,} evaluation points of "
+                f"{self.eval_episodes or 'up to 10'} episode(s) each over {self.episodes:,} "
+                f"episodes; at most {MAX_EVALUATIONS:,} evaluation episodes per policy "
+                "(raise eval_every or eval_start)",
+            )
         for name, allowed in (
             ("trace_style", ("paper", "authors")),
             ("exploration", EXPLORATIONS),
@@ -163,12 +178,12 @@ class LearnerConfig:
             if getattr(self, name) not in allowed:
                 raise ConfigError(
                     name,
-                    f"{getattr(self, name)!r} is not allowed; choose one of {', '.join(allowed)}",
+                    f"{shown(getattr(self, name))} is not allowed; choose one of {', '.join(allowed)}",
                 )
         for name in ("watkins", "optimistic", "update_on_failure", "goal_bootstrap"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(
-                    name, f"{getattr(self, name)!r} is not allowed; must be true or false"
+                    name, f"{shown(getattr(self, name))} is not allowed; must be true or false"
                 )
         if self.hysteretic_beta is not None:
             beta = _number(self, "hysteretic_beta")
@@ -178,18 +193,13 @@ class LearnerConfig:
                     f"{beta} is not allowed; must lie in [0, alpha = {self.alpha}]",
                 )
         if self.coordination_edges is not None:
-            try:
-                edges = tuple(tuple(int(v) for v in scope) for scope in self.coordination_edges)
-            except (TypeError, ValueError):
-                raise ConfigError(
-                    "coordination_edges",
-                    f"{self.coordination_edges!r} is not a list of robot tuples",
-                ) from None
-            object.__setattr__(self, "coordination_edges", edges)
+            object.__setattr__(
+                self, "coordination_edges", _coordination_edges(self.coordination_edges)
+            )
         self._check_plus_fields()
         if self.vetoes is not None and not isinstance(self.vetoes, bool):
             raise ConfigError(
-                "vetoes", f"{self.vetoes!r} is not allowed; must be true, false or unset"
+                "vetoes", f"{shown(self.vetoes)} is not allowed; must be true, false or unset"
             )
         if self.variant == "communicating" and self.lam > 0:
             raise ConfigError(
@@ -259,13 +269,56 @@ class LearnerConfig:
         return list(range(self.eval_start, self.episodes + 1, self.eval_every))
 
 
+#: Largest Soft-Max temperature τ0 / τ_min.
+MAX_TEMPERATURE = 1e6
+#: (field, lowest, highest) of LearnerConfig's integer fields (the highest keep every counter in
+#: 64 bits and every array the protocol allocates within memory).
+INTEGER_BOUNDS = (
+    ("max_traces", 1, 1_000_000),
+    ("episodes", 1, 1_000_000_000),
+    ("eval_start", 1, 1_000_000_000),
+    ("eval_every", 1, 1_000_000_000),
+    ("eval_cycles", 1, 1_000_000),
+    ("eval_episodes", 0, 1_000),
+)
+#: Most greedy evaluation episodes per policy in one run (points × episodes per point).
+MAX_EVALUATIONS = 1_000_000
+#: Most factor scopes of ``coordination_edges``.
+MAX_EDGES = 1_000
+
+
+def _coordination_edges(value: Any) -> tuple[tuple[int, ...], ...]:
+    """``coordination_edges`` as a tuple of scopes, each of distinct robots ≥ 0 (checked
+    against the task's robots by :class:`RunConfig`)."""
+    where = "coordination_edges"
+    if isinstance(value, str | bytes | dict) or not isinstance(value, list | tuple):
+        raise ConfigError(where, f"{shown(value)} is not a list of robot tuples")
+    if len(value) > MAX_EDGES:
+        raise ConfigError(where, f"{len(value):,} scopes; at most {MAX_EDGES:,}")
+    edges = []
+    for e, scope in enumerate(value):
+        if isinstance(scope, str | bytes | dict) or not isinstance(scope, list | tuple):
+            raise ConfigError(where, f"edge {e} = {shown(scope)} is not a tuple of robots")
+        for v in scope:
+            if isinstance(v, bool) or not isinstance(v, numbers.Integral) or not 0 <= int(v) < 64:
+                raise ConfigError(
+                    where, f"edge {e} = {shown(scope)}: {shown(v)} is not a 0-based robot index"
+                )
+        if not scope or len(set(scope)) != len(scope):
+            raise ConfigError(
+                where, f"edge {e} = {shown(scope)} is not allowed; need distinct robots"
+            )
+        edges.append(tuple(int(v) for v in scope))
+    return tuple(edges)
+
+
 def _number(cfg: Any, name: str) -> float:
     """A real field as a float (set back on the frozen config); refuses non-numbers and ±inf/nan."""
     value = getattr(cfg, name)
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ConfigError(name, f"{value!r} is not a number")
+        raise ConfigError(name, f"{shown(value)} is not a number")
     if not math.isfinite(float(value)):
-        raise ConfigError(name, f"{value!r} is not allowed; must be a finite number")
+        raise ConfigError(name, f"{shown(value)} is not allowed; must be a finite number")
     object.__setattr__(cfg, name, float(value))
     return float(value)
 
@@ -301,15 +354,30 @@ class RunConfig:
     learner: LearnerConfig = field(default_factory=LearnerConfig)
     preset: str = "paper"
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.preset, str):
+            raise ConfigError("preset", f"{shown(self.preset)} is not a preset name")
+        self.task.check_solvable()  # nothing to learn when the goal can never be reached
+        edges = self.learner.coordination_edges
+        n = self.task.n_robots
+        for e, scope in enumerate(edges or ()):
+            if max(scope) >= n:
+                raise ConfigError(
+                    "coordination_edges",
+                    f"edge {e} = {scope} is not allowed; the task's robots are 0 … {n - 1}",
+                )
+
     @classmethod
     def from_overrides(
         cls, overrides: dict[str, Any] | None = None, preset: str = "paper"
     ) -> RunConfig:
         """A config from a preset and flat ``field=value`` overrides (task and learner fields)."""
-        if preset not in PRESETS:
+        if not isinstance(preset, str) or preset not in PRESETS:
             raise ConfigError(
-                "preset", f"{preset!r} is not a preset; allowed: {', '.join(PRESETS)}"
+                "preset", f"{shown(preset)} is not a preset; allowed: {', '.join(PRESETS)}"
             )
+        if overrides is not None and not isinstance(overrides, dict):
+            raise ConfigError("overrides", f"{shown(overrides)} is not a table of field = value")
         return cls(preset=preset).with_overrides({**PRESETS[preset], **(overrides or {})})
 
     def with_overrides(self, overrides: dict[str, Any]) -> RunConfig:
@@ -371,10 +439,25 @@ def read_toml_overrides(path: str) -> tuple[dict[str, Any], str | None]:
     except tomllib.TOMLDecodeError as err:
         raise ConfigError("config", f"{path}: not valid TOML ({err})") from None
     preset = data.pop("preset", None)
+    if preset is not None and (not isinstance(preset, str) or preset not in PRESETS):
+        raise ConfigError(
+            "preset", f"{shown(preset)} is not a preset; allowed: {', '.join(PRESETS)}"
+        )
     flat: dict[str, Any] = {}
+    tables = {"task": set(task_fields()), "learner": set(learner_fields())}
     for key, value in data.items():
-        if key in ("task", "learner") and isinstance(value, dict):
-            flat.update(value)
+        if key in tables and isinstance(value, dict):
+            for name, v in value.items():
+                if name not in tables[key]:
+                    raise ConfigError(
+                        f"{key}.{name}",
+                        f"not a {key} field; allowed: {', '.join(sorted(tables[key]))}",
+                    )
+                if name in flat:
+                    raise ConfigError(f"{key}.{name}", "is given twice in the file")
+                flat[name] = v
         else:
+            if key in flat:
+                raise ConfigError(key, "is given twice in the file")
             flat[key] = value
     return flat, preset

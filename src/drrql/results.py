@@ -1,4 +1,4 @@
-"""Run folders: written atomically, read back by the aggregation and the plots.
+"""Run folders: written atomically, checked, read back by the aggregation and the plots.
 
 A run folder holds ``manifest.json`` (full config, seed, versions, timings, memory, counts),
 ``evaluations.csv`` (episode, policy, return, outcome, length, cycles), ``tip_cells.csv``
@@ -6,13 +6,23 @@ A run folder holds ``manifest.json`` (full config, seed, versions, timings, memo
 
 Atomicity: everything is written into a hidden sibling folder, flushed, then renamed into place,
 so a folder that exists is complete; a killed run leaves at most a ``.tmp-`` sibling behind.
+
+Integrity: the manifest is the commit record. It is written last and records the size and
+SHA-256 of every other file (``files``) and the SHA-256 of its own contents less the timing
+fields (``content_sha256``). :func:`verify_run` checks all of it; a run counts as finished only
+when every check passes, and plots and reports refuse a run folder that fails one, by name.
+The timing fields (:data:`TIMING_KEYS`) are measurements of the process that ran (seconds,
+memory); everything else in a manifest is a function of the config and seed, so a resumed run's
+manifest equals an uninterrupted one's apart from those fields.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
+import math
 import os
 import platform
 import resource
@@ -26,11 +36,14 @@ from typing import Any
 import numpy as np
 
 from . import __version__
-from .atomic import temp_sibling, write_file
+from .atomic import fsync_dir, temp_sibling, write_file
 from .learners import registry
 from .npzio import save_npz
 
 EVALUATION_COLUMNS = ("episode", "policy", "return", "outcome", "length", "cycles")
+#: Manifest fields that measure the process rather than the run: they differ between two runs
+#: of the same config and seed (``allocated_bytes`` counts the tables' spare capacity, which
+#: depends on how the tables grew: a resumed run's tables are allocated to fit at load time).
 TIMING_KEYS = (
     "wall_seconds",
     "train_seconds",
@@ -38,7 +51,16 @@ TIMING_KEYS = (
     "eval_seconds",
     "peak_memory_mb",
     "written_at",
+    "allocated_bytes",
 )
+#: The manifest layout: 2 adds ``files``, ``content_sha256``, ``allocated_bytes``.
+MANIFEST_VERSION = 2
+#: The files a run folder's manifest records, in the order they are written.
+RUN_FILES = ("evaluations.csv", "tip_cells.csv", "tables.npz")
+#: Files that ``drrql plot`` and ``drrql report`` add to a run folder.
+DERIVED_FILES = ("figures", "report.md", "optimum.json")
+#: A manifest larger than this is not one of ours.
+MANIFEST_MAX_BYTES = 16 * 2**20
 
 
 def git_revision() -> str | None:
@@ -73,10 +95,67 @@ def check_out_dir(out: Path, overwrite: bool) -> None:
         )
 
 
+def not_a_train_run(folder: Path) -> str | None:
+    """Why ``folder`` (existing, not empty) is not a ``drrql train`` run folder that may be
+    replaced, or None when it is one: a manifest.json of ours that belongs to no experiment,
+    beside nothing but run files and what plot and report add."""
+    if (folder / "experiment.json").exists():
+        return "it is an experiment folder (it holds experiment.json)"
+    if not (folder / "manifest.json").is_file():
+        return "it is not a run folder (no manifest.json)"
+    others = sorted(
+        p.name
+        for p in folder.iterdir()
+        if p.name not in (*RUN_FILES, "manifest.json", *DERIVED_FILES)
+    )
+    if others:
+        shown = ", ".join(others[:3]) + (" …" if len(others) > 3 else "")
+        return f"it holds files that are not a run's ({shown})"
+    try:
+        manifest = json.loads((folder / "manifest.json").read_bytes()[:MANIFEST_MAX_BYTES])
+    except (OSError, ValueError):
+        return None  # a damaged run folder of ours: replacing it loses nothing
+    if isinstance(manifest, dict) and manifest.get("experiment"):
+        name = (
+            manifest["experiment"].get("name") if isinstance(manifest["experiment"], dict) else ""
+        )
+        return f"it is a run of experiment {name!r}; rerun the experiment to recompute it"
+    return None
+
+
+def file_record(path: Path) -> dict[str, Any]:
+    """``{"size": bytes, "sha256": hex}`` of a file, read back from disk."""
+    digest = hashlib.sha256()
+    size = 0
+    with open(path, "rb") as fh:
+        while chunk := fh.read(1 << 20):
+            digest.update(chunk)
+            size += len(chunk)
+    return {"size": size, "sha256": digest.hexdigest()}
+
+
+def content_digest(manifest: dict[str, Any]) -> str:
+    """SHA-256 of a manifest's contents less its timing fields and this digest itself."""
+    body = {k: v for k, v in manifest.items() if k not in TIMING_KEYS and k != "content_sha256"}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def state_bytes(arrays: dict[str, np.ndarray]) -> int:
+    """Bytes of a learner's saved arrays (its used rows, without spare capacity)."""
+    return int(sum(np.asarray(a).nbytes for a in arrays.values()))
+
+
 def manifest_of(
-    result: Any, wall_seconds: float, extra: dict[str, Any] | None = None
+    result: Any,
+    wall_seconds: float,
+    extra: dict[str, Any] | None = None,
+    *,
+    files: dict[str, dict[str, Any]] | None = None,
+    arrays: dict[str, np.ndarray] | None = None,
 ) -> dict[str, Any]:
-    """The manifest of a RunResult (``extra`` entries are added at the top level)."""
+    """The manifest of a RunResult (``extra`` entries are added at the top level; ``files``: the
+    records of the other files; ``arrays``: the learner's state arrays, when already built)."""
     learner = result.learner
     firsts = {}
     for policy in {e.policy for e in result.evaluations}:
@@ -94,8 +173,10 @@ def manifest_of(
         )
     import numba
 
-    return {
-        "format_version": 1,
+    if arrays is None:
+        arrays = learner.state_arrays()
+    manifest = {
+        "format_version": MANIFEST_VERSION,
         "package": "drrql",
         "version": __version__,
         "git_revision": git_revision(),
@@ -105,9 +186,11 @@ def manifest_of(
         "episodes": result.config.learner.episodes,
         "first_train_goal_episode": result.first_train_goal,
         "first_greedy_goal": firsts,
-        "tip_cells_final": result.tip_cells[-1][1] if result.tip_cells else learner.tip_cells,
+        # the count after all n_e episodes (tip_cells.csv has it at the evaluation points)
+        "tip_cells_final": learner.tip_cells,
         "visited_states": learner.visited_states(),
-        "table_bytes": learner.nbytes(),
+        "table_bytes": state_bytes(arrays),
+        "allocated_bytes": learner.nbytes(),
         "wall_seconds": wall_seconds,
         "train_seconds": result.train_seconds,
         "compile_seconds": result.compile_seconds,
@@ -118,7 +201,10 @@ def manifest_of(
         "numba": numba.__version__,
         "machine": f"{platform.system()} {platform.machine()} ({os.cpu_count()} cores)",
         **(extra or {}),
+        "files": files or {},
     }
+    manifest["content_sha256"] = content_digest(manifest)
+    return manifest
 
 
 def evaluations_csv(result: Any) -> str:
@@ -141,7 +227,8 @@ def write_run(
     overwrite: bool = False,
     extra: dict[str, Any] | None = None,
 ) -> Path:
-    """Write the run folder ``out`` atomically (see the module docstring)."""
+    """Write the run folder ``out`` atomically (see the module docstring): the result files
+    first, then the manifest that records them, then one rename."""
     out = Path(out)
     check_out_dir(out, overwrite)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -149,24 +236,32 @@ def write_run(
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir()
+    old: Path | None = None
     try:
-        write_file(
-            tmp / "manifest.json",
-            json.dumps(manifest_of(result, wall_seconds, extra), indent=2, sort_keys=True) + "\n",
-        )
+        arrays = result.learner.state_arrays()
         write_file(tmp / "evaluations.csv", evaluations_csv(result))
         write_file(tmp / "tip_cells.csv", tip_cells_csv(result))
-        save_npz(tmp / "tables.npz", result.learner.state_arrays())
+        save_npz(tmp / "tables.npz", arrays)
+        files = {name: file_record(tmp / name) for name in RUN_FILES}
+        manifest = manifest_of(result, wall_seconds, extra, files=files, arrays=arrays)
+        write_file(tmp / "manifest.json", json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+        fsync_dir(tmp)
         if out.exists():
             old = out.parent / f".{out.name}.old-{os.getpid()}"
+            if old.exists():
+                shutil.rmtree(old)
             os.replace(out, old)
             os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
         else:
             os.replace(tmp, out)
+        fsync_dir(out.parent)
     except BaseException:
+        if old is not None and old.exists() and not out.exists():
+            os.replace(old, out)  # interrupted between the two renames: put the old one back
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
     return out
 
 
@@ -195,11 +290,100 @@ def read_manifest(run_dir: Path | str) -> dict[str, Any]:
         return json.load(fh)
 
 
+# --------------------------------------------------------------------------- integrity
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def verify_run(run_dir: Path | str, expect: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Check a run folder against its manifest; returns the manifest.
+
+    Raises :class:`RunIntegrityError` naming the file at fault when manifest.json is missing,
+    unreadable, of another format or edited, when a recorded file is missing or its size or
+    SHA-256 differ, or (with ``expect``: ``config``, ``seed`` and optionally ``run_id``) when
+    the run is another one. Sizes are compared before any file is hashed.
+    """
+    run_dir = Path(run_dir)
+
+    def bad(file: str, problem: str) -> RunIntegrityError:
+        return RunIntegrityError(run_dir, file, problem)
+
+    path = run_dir / "manifest.json"
+    try:
+        size = path.stat().st_size
+        if size > MANIFEST_MAX_BYTES:
+            raise bad("manifest.json", f"{size:,} bytes, not a manifest")
+        manifest = json.loads(path.read_bytes().decode("utf-8"))
+    except FileNotFoundError:
+        raise bad("manifest.json", "missing (the run never finished)") from None
+    except OSError as err:
+        raise bad("manifest.json", f"cannot be read ({err.strerror or err})") from None
+    except ValueError as err:  # JSONDecodeError and UnicodeDecodeError alike
+        raise bad("manifest.json", f"is not valid JSON ({err})") from None
+    if not isinstance(manifest, dict):
+        raise bad("manifest.json", "is not a JSON object")
+    version = manifest.get("format_version")
+    if version != MANIFEST_VERSION:
+        raise bad(
+            "manifest.json",
+            f"format_version {version!r}, not {MANIFEST_VERSION}: written without checksums "
+            "(by an older drrql) or not a manifest; the run cannot be checked",
+        )
+    if manifest.get("content_sha256") != content_digest(manifest):
+        raise bad("manifest.json", "its contents do not match their SHA-256 (edited or corrupted)")
+    for key in TIMING_KEYS:
+        value = manifest.get(key)
+        if value is not None and not (_is_number(value) or key == "written_at"):
+            raise bad("manifest.json", f"{key} = {value!r} is not a number")
+    files = manifest.get("files")
+    if not isinstance(files, dict) or sorted(files) != sorted(RUN_FILES):
+        raise bad("manifest.json", f"does not record the files {', '.join(RUN_FILES)}")
+    records: list[tuple[str, int, str]] = []
+    for name in RUN_FILES:
+        record = files[name]
+        size_ = record.get("size") if isinstance(record, dict) else None
+        digest = record.get("sha256") if isinstance(record, dict) else None
+        if not isinstance(size_, int) or not isinstance(digest, str):
+            raise bad("manifest.json", f"its record of {name} is not a size and a SHA-256")
+        records.append((name, size_, digest))
+    for name, size_, _ in records:
+        target = run_dir / name
+        if not target.is_file():
+            raise bad(name, "missing")
+        actual = target.stat().st_size
+        if actual != size_:
+            raise bad(name, f"{actual:,} bytes; manifest.json records {size_:,}")
+    for name, _, digest in records:
+        if file_record(run_dir / name)["sha256"] != digest:
+            raise bad(name, "its SHA-256 differs from the one manifest.json records")
+    if expect is not None:
+        wanted = json.loads(json.dumps(expect["config"]))
+        if manifest.get("config") != wanted or manifest.get("seed") != expect["seed"]:
+            raise bad("manifest.json", "belongs to another run (its config or seed differ)")
+        run_id = expect.get("run_id")
+        meta = manifest.get("experiment")
+        if run_id is not None and (not isinstance(meta, dict) or meta.get("run_id") != run_id):
+            raise bad("manifest.json", f"belongs to another run (not {run_id})")
+    return manifest
+
+
 # --------------------------------------------------------------------------- results folders
 
 
 class ResultsFolderError(ValueError):
     """The folder is neither an experiment folder nor a run folder, or holds no finished run."""
+
+
+class RunIntegrityError(ResultsFolderError):
+    """A run folder that fails its manifest's checks; ``file`` names the file at fault."""
+
+    def __init__(self, path: Path | str, file: str, problem: str) -> None:
+        self.path = Path(path)
+        self.file = file
+        self.problem = problem
+        super().__init__(f"{path}: {file}: {problem}")
 
 
 @dataclass(frozen=True)
@@ -316,12 +500,17 @@ def load_results(directory: Path | str) -> Results:
         ) from None
     runs: list[Run] = []
     missing: list[str] = []
-    for entry in listed:
-        run_dir = directory / "runs" / str(entry["run_id"])
+    for i, entry in enumerate(listed):
+        run_id = entry.get("run_id") if isinstance(entry, dict) else None
+        if not isinstance(run_id, str) or not run_id or run_id in (".", "..") or "/" in run_id:
+            raise ResultsFolderError(
+                f"{directory / 'experiment.json'}: runs[{i}] has no usable run_id ({run_id!r})"
+            )
+        run_dir = directory / "runs" / run_id
         if not (run_dir / "manifest.json").is_file():
-            missing.append(str(entry["run_id"]))
+            missing.append(run_id)
             continue
-        runs.append(_read_run(run_dir, entry, str(entry["run_id"])))
+        runs.append(_read_run(run_dir, entry, run_id))
     if not runs:
         raise ResultsFolderError(
             f"{directory}: no finished run yet ({len(listed)} listed in experiment.json)"
@@ -345,7 +534,17 @@ def load_results(directory: Path | str) -> Results:
 
 def _read_run(run_dir: Path, entry: dict[str, Any] | None, run_id: str) -> Run:
     try:
-        manifest = read_manifest(run_dir)
+        manifest = verify_run(run_dir)
+    except RunIntegrityError as err:
+        how = (
+            "rerun 'drrql experiment' on this folder to recompute it"
+            if entry is not None
+            else "train it again"
+        )
+        raise RunIntegrityError(
+            err.path, err.file, f"{err.problem}; the run folder is not usable ({how})"
+        ) from None
+    try:
         evaluations = read_evaluations(run_dir)
         tips = read_tip_cells(run_dir)
         config = manifest["config"]
@@ -355,6 +554,8 @@ def _read_run(run_dir: Path, entry: dict[str, Any] | None, run_id: str) -> Run:
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise ResultsFolderError(f"{run_dir}: not a readable run folder ({err})") from None
     meta = manifest.get("experiment") or {}
+    if not isinstance(meta, dict):
+        meta = {}
     entry = entry or {}
     label = str(meta.get("label") or entry.get("label") or registry.display_name(learner))
     preset = str(meta.get("preset") or entry.get("preset") or config.get("preset", "paper"))

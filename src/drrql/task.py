@@ -10,6 +10,7 @@ Tasks are changed with :func:`dataclasses.replace` (which validates again), neve
 from __future__ import annotations
 
 import dataclasses
+import math
 import numbers
 import operator
 from collections.abc import Sequence
@@ -29,9 +30,16 @@ from .constants import (
     VIOLATION_NAMES,
     violation_names,
 )
-from .errors import ConfigError
+from .errors import ConfigError, shown
 
 PAPER_START: tuple[tuple[int, int], ...] = ((1, 2), (3, 1), (2, 3), (2, 5))
+#: Bounds of the fields (what the tables, the tip-cell record and 64-bit state codes allow).
+MAX_HALF_SIZE = 1000
+MAX_CYCLES = 1_000_000
+MAX_SEGMENT = 100.0
+MAX_REWARD = 1e6
+#: Most robots: a state code has N digits in base D ≥ 2 and must fit in 62 bits.
+MAX_ROBOTS = 62
 PAPER_GOAL: tuple[int, int] = (-2, -2)
 #: Characters of an ASCII map (rows from top = largest y; the centre cell is (0, 0)).
 MAP_LEGEND = {"S": "source", "G": "goal", ".": "free cell", "1-9": "robot k in hose order"}
@@ -55,14 +63,76 @@ class MoveResult:
 
 def _cell(value: Any, name: str) -> tuple[int, int]:
     """Normalize a cell given as any length-2 integer sequence."""
+    if isinstance(value, str | bytes | dict | set | frozenset):
+        raise ConfigError(name, f"{shown(value)} is not a cell; expected two integers (x, y)")
     try:
         x, y = value
     except (TypeError, ValueError):
-        raise ConfigError(name, f"{value!r} is not a cell; expected two integers (x, y)") from None
+        raise ConfigError(
+            name, f"{shown(value)} is not a cell; expected two integers (x, y)"
+        ) from None
     for v in (x, y):
-        if isinstance(v, bool) or not isinstance(v, numbers.Integral):
-            raise ConfigError(name, f"{value!r} is not a cell; coordinates must be integers")
+        if isinstance(v, bool | np.bool_) or not isinstance(v, numbers.Integral):
+            raise ConfigError(name, f"{shown(value)} is not a cell; coordinates must be integers")
     return int(x), int(y)
+
+
+def _bounded_int(value: Any, name: str, lo: int, hi: int) -> int:
+    if (
+        isinstance(value, bool | np.bool_)
+        or not isinstance(value, numbers.Integral)
+        or not lo <= int(value) <= hi
+    ):
+        raise ConfigError(
+            name, f"{shown(value)} is not allowed; must be an integer in {lo} … {hi:,}"
+        )
+    return int(value)
+
+
+def disc_size(max_d2: int) -> int:
+    """D, the number of integer offsets (dx, dy) with dx² + dy² ≤ max_d2, counted in O(√max_d2)."""
+    import math
+
+    radius = math.isqrt(max_d2)
+    return sum(2 * math.isqrt(max_d2 - dx * dx) + 1 for dx in range(-radius, radius + 1))
+
+
+def reach_problem(source: tuple[int, int], goal: tuple[int, int], n: int, max_d2: int) -> bool:
+    """Whether the tip can never stand on ``goal``: the tip is the source plus N segment
+    offsets, each a lattice point of the disc dx² + dy² ≤ max_d2, so (every lattice polygon
+    having the integer decomposition property) it reaches exactly the lattice points of N times
+    the convex hull of those offsets; the goal must be one of them."""
+    import math
+
+    gx, gy = goal[0] - source[0], goal[1] - source[1]
+    radius = math.isqrt(max_d2)
+    if radius == 0:
+        return (gx, gy) != (0, 0)
+    points = []
+    for dx in range(-radius, radius + 1):
+        dy = math.isqrt(max_d2 - dx * dx)
+        points += [(dx, -dy), (dx, dy)]
+    points = sorted(set(points))
+
+    def cross(o: tuple[int, int], a: tuple[int, int], b: tuple[int, int]) -> int:
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower: list[tuple[int, int]] = []
+    upper: list[tuple[int, int]] = []
+    for p in points:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0:
+            lower.pop()
+        lower.append(p)
+    for p in reversed(points):
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0:
+            upper.pop()
+        upper.append(p)
+    hull = lower[:-1] + upper[:-1]  # counter-clockwise
+    for a, b in zip(hull, hull[1:] + hull[:1], strict=True):
+        # (g − N·a) × (N·b − N·a) ≥ 0 on the outer side of edge a → b
+        if (b[0] - a[0]) * (gy - n * a[1]) - (b[1] - a[1]) * (gx - n * a[0]) < 0:
+            return True
+    return False
 
 
 @dataclass(frozen=True)
@@ -102,56 +172,72 @@ class HoseTask:
     _layout: rules.Layout = field(init=False, repr=False, compare=False)
     _disc: np.ndarray = field(init=False, repr=False, compare=False)
     _disc_index: np.ndarray = field(init=False, repr=False, compare=False)
+    _unsolvable: str | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        # cheap checks first (types and bounds), then the ones that build or run anything
         set_ = object.__setattr__
         for name in ("half_width", "max_cycles"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-                raise ConfigError(name, f"{value!r} is not allowed; must be an integer ≥ 1")
-            set_(self, name, int(value))
+            hi = MAX_HALF_SIZE if name == "half_width" else MAX_CYCLES
+            set_(self, name, _bounded_int(getattr(self, name), name, 1, hi))
         set_(self, "_square", self.half_height is None)
         if self.half_height is None:
             set_(self, "half_height", self.half_width)
-        hh = self.half_height
-        if isinstance(hh, bool) or not isinstance(hh, numbers.Integral) or hh < 1:
-            raise ConfigError("half_height", f"{hh!r} is not allowed; must be an integer ≥ 1")
-        set_(self, "half_height", int(hh))
+        set_(self, "half_height", _bounded_int(self.half_height, "half_height", 1, MAX_HALF_SIZE))
         set_(self, "source", _cell(self.source, "source"))
         set_(self, "goal", _cell(self.goal, "goal"))
-        if isinstance(self.start, (str, bytes)) or not isinstance(
+        if isinstance(self.start, str | bytes | dict) or not isinstance(
             self.start, Sequence | np.ndarray
         ):
-            raise ConfigError("start", f"{self.start!r} is not a list of cells")
+            raise ConfigError("start", f"{shown(self.start)} is not a list of cells")
+        if len(self.start) > MAX_ROBOTS:
+            raise ConfigError(
+                "start", f"{len(self.start)} robots; at most {MAX_ROBOTS} (64-bit state codes)"
+            )
         start = tuple(_cell(c, f"start[{i}]") for i, c in enumerate(self.start))
         if len(start) < 1:
             raise ConfigError("start", "needs at least one robot (N ≥ 1)")
         set_(self, "start", start)
         for name in ("max_segment", "slip", "goal_reward", "violation_reward"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, numbers.Real):
-                raise ConfigError(name, f"{value!r} is not a number")
+            if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
+                raise ConfigError(name, f"{shown(value)} is not a number")
             if not np.isfinite(float(value)):
-                raise ConfigError(name, f"{value!r} is not allowed; must be finite")
+                raise ConfigError(name, f"{shown(value)} is not allowed; must be finite")
             set_(self, name, float(value))
-        if self.max_segment <= 0:
-            raise ConfigError("max_segment", f"{self.max_segment} is not allowed; must be > 0")
+        if not 0 < self.max_segment <= MAX_SEGMENT:
+            raise ConfigError(
+                "max_segment",
+                f"{self.max_segment} is not allowed; must lie in (0, {MAX_SEGMENT:g}]",
+            )
         if not 0.0 <= self.slip <= 1.0:
             raise ConfigError("slip", f"{self.slip} is not allowed; must lie in [0, 1]")
-        if self.goal_reward <= 0:
-            raise ConfigError("goal_reward", f"{self.goal_reward} is not allowed; must be > 0")
-        if self.violation_reward >= 0:
+        if not 0 < self.goal_reward <= MAX_REWARD:
             raise ConfigError(
-                "violation_reward", f"{self.violation_reward} is not allowed; must be < 0"
+                "goal_reward", f"{self.goal_reward} is not allowed; must lie in (0, {MAX_REWARD:g}]"
+            )
+        if not -MAX_REWARD <= self.violation_reward < 0:
+            raise ConfigError(
+                "violation_reward",
+                f"{self.violation_reward} is not allowed; must lie in [−{MAX_REWARD:g}, 0)",
             )
         for name in ("check_crossing", "penalty_per_class"):
             value = getattr(self, name)
             if not isinstance(value, bool | np.bool_):
-                raise ConfigError(name, f"{value!r} is not allowed; must be true or false")
+                raise ConfigError(name, f"{shown(value)} is not allowed; must be true or false")
             set_(self, name, bool(value))
         self._check_cells()
+        max_d2 = int(Fraction(self.max_segment) ** 2)  # ⌊L²⌋, exactly
+        offsets = disc_size(max_d2)
+        if offsets > 1 and math.log2(offsets) * self.n_robots >= 62:
+            raise ConfigError(
+                "start",
+                f"{self.n_robots} robots with max_segment {self.max_segment} give "
+                f"{offsets}^{self.n_robots} offset tuples, too many for 64-bit state codes",
+            )
         set_(self, "_layout", self._build_layout())
         self._check_start()
+        set_(self, "_unsolvable", self._goal_problem(max_d2))
 
     # ------------------------------------------------------------------ validation
 
@@ -164,16 +250,50 @@ class HoseTask:
 
     def _check_cells(self) -> None:
         if not self.in_grid(self.source):
-            raise ConfigError("source", f"{self.source} is off the grid ({self._grid_text()})")
+            raise ConfigError(
+                "source", f"{shown(self.source)} is off the grid ({self._grid_text()})"
+            )
         if not self.in_grid(self.goal):
-            raise ConfigError("goal", f"{self.goal} is off the grid ({self._grid_text()})")
+            raise ConfigError("goal", f"{shown(self.goal)} is off the grid ({self._grid_text()})")
         for i, cell in enumerate(self.start):
             if not self.in_grid(cell):
-                raise ConfigError(f"start[{i}]", f"{cell} is off the grid ({self._grid_text()})")
+                raise ConfigError(
+                    f"start[{i}]", f"{shown(cell)} is off the grid ({self._grid_text()})"
+                )
         if self.start[-1] == self.goal:
             raise ConfigError(
                 "goal", f"{self.goal} is the tip's start cell; the task would be done"
             )
+
+    def _goal_problem(self, max_d2: int) -> str | None:
+        """Why the tip can never stand on the goal, or None."""
+        n = self.n_robots
+        if self.goal == self.source and n > 1 and self.check_crossing:
+            return (
+                f"{self.goal} is the source: with {n} robots the tip there closes the hose on "
+                "itself (a hose_crossing), so it can never be reached"
+            )
+        if reach_problem(self.source, self.goal, n, max_d2):
+            gap = math.dist(self.source, self.goal)
+            return (
+                f"{self.goal} is beyond the hose's reach: {n} segment(s) of at most "
+                f"L = {self.max_segment:g} cannot span the {gap:.2f} cells from the source "
+                f"{self.source}"
+            )
+        return None
+
+    @property
+    def solvability_problem(self) -> str | None:
+        """Why no episode can ever reach the goal (the goal is the source and the hose crossing
+        is checked, or the goal lies beyond the hose's reach), or None. Such a task is a valid
+        board for the rules and the search (which answers "unreachable"), but nothing to learn."""
+        return self._unsolvable
+
+    def check_solvable(self) -> None:
+        """Raise ConfigError naming ``goal`` when :attr:`solvability_problem` is set (training
+        configs, :class:`drrql.config.RunConfig`, call this)."""
+        if self._unsolvable:
+            raise ConfigError("goal", self._unsolvable)
 
     def _check_start(self) -> None:
         start = self.start_vertices
@@ -191,7 +311,7 @@ class HoseTask:
         disc, disc_index, radius = rules.build_disc(max_d2)
         disc.setflags(write=False)
         disc_index.setflags(write=False)
-        if float(disc.shape[0]) ** self.n_robots >= 2.0**62:
+        if float(disc.shape[0]) ** self.n_robots >= 2.0**62:  # checked before; kept exact
             raise ConfigError(
                 "start",
                 f"{self.n_robots} robots with max_segment {self.max_segment} give "

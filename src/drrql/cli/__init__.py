@@ -7,6 +7,10 @@ that runs it; :data:`SUBCOMMANDS` lists the registrars, so a new subcommand is o
 arguments and returns the exit status; it raises :class:`CliError` (or :class:`drrql.ConfigError`)
 for a bad argument, which :func:`main` prints as one line on stderr and turns into exit status 2.
 
+Exit statuses: 0 done, 1 an OS error or failed runs, 2 a bad argument (nothing was done),
+130 / 143 interrupted by SIGINT (Ctrl-C) / SIGTERM (what is kept is printed; a sweep resumes
+when the same command is run again).
+
 matplotlib, the learners' kernels and Ray are imported inside the command functions that use
 them; ``drrql --help`` loads numpy and numba (through the task's rules) and nothing heavier.
 """
@@ -14,12 +18,14 @@ them; ``drrql --help`` loads numpy and numba (through the task's rules) and noth
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from collections.abc import Callable, Sequence
 from typing import Any
 
 from .. import __version__
-from ..errors import ConfigError
+from ..errors import ConfigError, SweepFailedError, SweepInterruptedError
 from .common import FORMATTER, PROG, CliError, Parser, parse_actions, parse_value
 from .render_cmd import add_render_command
 from .sweep_cmd import (
@@ -59,8 +65,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM outside a sweep (which handles it itself): stop like Ctrl-C."""
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    raise _Terminated
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the ``drrql`` command line; returns the exit status (0 ok, 2 bad arguments)."""
+    """Run the ``drrql`` command line; returns the exit status (see the module docstring)."""
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -71,14 +85,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_usage(sys.stderr)
         print(f"{PROG}: error: a command is required (see '{PROG} --help')", file=sys.stderr)
         return 2
+    where = f"{PROG} {args.command}"
+    old_term = None
+    if threading.current_thread() is threading.main_thread():
+        old_term = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return int(func(args) or 0)
     except (CliError, ConfigError) as err:
-        print(f"{PROG} {args.command}: error: {err}", file=sys.stderr)
+        print(f"{where}: error: {err}", file=sys.stderr)
         return 2
-    except OSError as err:
-        print(f"{PROG} {args.command}: error: {err}", file=sys.stderr)
+    except SweepInterruptedError as err:
+        print(f"{where}: {err}; run the same command again to resume", file=sys.stderr)
+        return 128 + err.signum
+    except SweepFailedError as err:
+        print(f"{where}: error: {err}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt as err:
+        message = str(err) or "interrupted; files are written atomically, nothing half-written"
+        print(f"{where}: {message}", file=sys.stderr)
+        return 128 + (signal.SIGTERM if isinstance(err, _Terminated) else signal.SIGINT)
+    except OSError as err:
+        print(f"{where}: error: {err}", file=sys.stderr)
+        return 1
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
 
 
 if __name__ == "__main__":

@@ -54,6 +54,10 @@ def parse_sets(items: Sequence[str] | None) -> dict[str, Any]:
     return out
 
 
+#: The largest map file: a grid of the largest size (see drrql.task.MAX_HALF_SIZE) and then some.
+MAX_MAP_BYTES = 8 * 2**20
+
+
 def build_task(map_file: str | None, sets: Sequence[str] | None):
     """The HoseTask of ``--map FILE`` (an ASCII map) and ``--set field=value`` options."""
     from ..task import HoseTask
@@ -62,22 +66,31 @@ def build_task(map_file: str | None, sets: Sequence[str] | None):
     try:
         if map_file is None:
             return HoseTask(**fields)
-        try:
-            with open(map_file, encoding="utf-8") as fh:
-                text = fh.read()
-        except OSError as err:
-            raise CliError(f"--map: cannot read {map_file!r}: {err.strerror or err}") from None
+        text = read_text_file(map_file, "--map", MAX_MAP_BYTES)
+        if "\0" in text:
+            raise CliError(f"--map: {map_file} is not a text file (it holds NUL characters)")
         return HoseTask.from_map(text, **fields)
     except ConfigError as err:
         where = f"--map {map_file}: " if err.field == "map" else "--set "
         raise CliError(f"{where}{err}") from None
 
 
+#: Largest coordinate accepted on the command line (cells far off any grid are refused).
+MAX_COORDINATE = 10**6
+#: Most moves an episode given on the command line may have (--actions, --random).
+MAX_STEPS = 10_000
+#: Largest seed (NumPy seeds must be ≥ 0; manifests and TOML keep 64-bit integers).
+MAX_SEED = 2**63 - 1
+
+
 def _int(text: str, option: str) -> int:
     try:
-        return int(text.strip())
+        value = int(text.strip())
     except ValueError:
-        raise CliError(f"{option}: {text.strip()!r} is not an integer") from None
+        raise CliError(f"{option}: {text.strip()[:40]!r} is not an integer") from None
+    if abs(value) > MAX_COORDINATE:
+        raise CliError(f"{option}: {value} is not allowed; coordinates lie in ±{MAX_COORDINATE:,}")
+    return value
 
 
 def parse_positions(text: str, n_robots: int) -> list[tuple[int, int]]:
@@ -131,16 +144,38 @@ def parse_actions(text: str, mode: str, n_robots: int) -> list[Any]:
                     "(one per robot, steps separated by ';')"
                 )
             out.append([parse_action(a, f"step {t + 1}") for a in tokens])
+        if len(out) > MAX_STEPS:
+            raise CliError(f"--actions: more than {MAX_STEPS:,} steps")
         return out
     tokens = [a for a in text.replace(";", ",").split(",") if a.strip()]
+    if len(tokens) > MAX_STEPS:
+        raise CliError(f"--actions: {len(tokens):,} steps; at most {MAX_STEPS:,}")
     return [parse_action(a, f"step {t + 1}") for t, a in enumerate(tokens)]
 
 
-def nonnegative_int(text: str) -> int:
+def _integer(text: str) -> int:
     try:
-        value = int(text)
+        return int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        raise argparse.ArgumentTypeError(f"{text[:40]!r} is not an integer") from None
+
+
+def bounded_int(lo: int, hi: int) -> Any:
+    """An argparse type: an integer in lo … hi, the bounds stated in the error."""
+
+    def parse(text: str) -> int:
+        value = _integer(text)
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(
+                f"{text[:40]} is not allowed; must be an integer in {lo} … {hi:,}"
+            )
+        return value
+
+    return parse
+
+
+def nonnegative_int(text: str) -> int:
+    value = _integer(text)
     if value < 0:
         raise argparse.ArgumentTypeError(f"{value} is not allowed; must be ≥ 0")
     return value
@@ -150,17 +185,58 @@ def positive_float(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        raise argparse.ArgumentTypeError(f"{text[:40]!r} is not a number") from None
     if not (value > 0 and value != float("inf")):
-        raise argparse.ArgumentTypeError(f"{text} is not allowed; must be a number > 0")
+        raise argparse.ArgumentTypeError(f"{text[:40]} is not allowed; must be a number > 0")
     return value
+
+
+def bounded_float(lo: float, hi: float) -> Any:
+    """An argparse type: a number in [lo, hi], the bounds stated in the error."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text[:40]!r} is not a number") from None
+        if not lo <= value <= hi:  # NaN fails too
+            raise argparse.ArgumentTypeError(
+                f"{text[:40]} is not allowed; must be a number in {lo:g} … {hi:g}"
+            )
+        return value
+
+    return parse
 
 
 def positive_int(text: str) -> int:
-    value = nonnegative_int(text)
+    value = _integer(text)
     if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; must be ≥ 1")
+        raise argparse.ArgumentTypeError(f"{value} is not allowed; must be ≥ 1")
     return value
+
+
+def path_text(text: str) -> str:
+    """An argparse type: a path (refused when it holds a NUL character, which no path can)."""
+    if "\0" in text:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a path (it holds a NUL character)")
+    if not text:
+        raise argparse.ArgumentTypeError("an empty path is not allowed")
+    return text
+
+
+def read_text_file(path: str, option: str, max_bytes: int) -> str:
+    """The UTF-8 text of a small file, else a CliError naming ``option``."""
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(max_bytes + 1)
+    except OSError as err:
+        raise CliError(f"{option}: cannot read {path!r}: {err.strerror or err}") from None
+    if len(data) > max_bytes:
+        raise CliError(f"{option}: {path} is larger than {max_bytes:,} bytes")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise CliError(f"{option}: {path} is not a UTF-8 text file") from None
 
 
 def parse_overrides(items: Sequence[str] | None) -> dict[str, Any]:

@@ -8,13 +8,19 @@ from typing import Any
 
 from .common import (
     FORMATTER,
+    MAX_SEED,
+    MAX_STEPS,
     CliError,
+    bounded_float,
+    bounded_int,
     build_task,
-    nonnegative_int,
     parse_actions,
     parse_positions,
-    positive_float,
+    path_text,
 )
+
+#: GIF frame rates: a frame lasts 10 ms … 100 s (GIF delays are whole centiseconds).
+FPS_RANGE = (0.01, 100.0)
 
 _RENDER_EPILOG = """\
 examples:
@@ -54,7 +60,10 @@ def add_render_command(subparsers: Any) -> None:
     )
     task = p.add_argument_group("task")
     task.add_argument(
-        "--map", metavar="FILE", help="an ASCII map of the task (default: the paper's)"
+        "--map",
+        metavar="FILE",
+        type=path_text,
+        help="an ASCII map of the task (default: the paper's)",
     )
     task.add_argument(
         "--set",
@@ -80,10 +89,12 @@ def add_render_command(subparsers: Any) -> None:
     which.add_argument(
         "--random",
         metavar="STEPS",
-        type=nonnegative_int,
-        help="STEPS uniformly random moves (see --seed)",
+        type=bounded_int(0, MAX_STEPS),
+        help=f"STEPS uniformly random moves, 0 … {MAX_STEPS:,} (see --seed)",
     )
-    play.add_argument("--seed", type=int, help="seed of --random (default 0)")
+    play.add_argument(
+        "--seed", type=bounded_int(0, MAX_SEED), help="seed of --random, ≥ 0 (default 0)"
+    )
     play.add_argument(
         "--mode",
         choices=("joint", "round_robin"),
@@ -92,10 +103,17 @@ def add_render_command(subparsers: Any) -> None:
     )
     out = p.add_argument_group("output")
     out.add_argument(
-        "--out", metavar="PATH", required=True, help="the file to write: .png (a picture) or .gif"
+        "--out",
+        metavar="PATH",
+        type=path_text,
+        required=True,
+        help="the file to write: .png (a picture) or .gif",
     )
     out.add_argument(
-        "--fps", type=positive_float, default=4.0, help="GIF frames per second (default: 4)"
+        "--fps",
+        type=bounded_float(*FPS_RANGE),
+        default=4.0,
+        help=f"GIF frames per second, {FPS_RANGE[0]:g} … {FPS_RANGE[1]:g} (default: 4)",
     )
     out.add_argument("--title", help="a title line above the outcome")
     p.set_defaults(func=cmd_render)
@@ -111,6 +129,8 @@ def cmd_render(args: argparse.Namespace) -> int:
         raise CliError(f"--out: directory {directory!r} does not exist")
     if os.path.isdir(args.out):
         raise CliError(f"--out: {args.out!r} is a directory")
+    if not os.access(directory, os.W_OK):
+        raise CliError(f"--out: directory {directory!r} is not writable")
     if args.seed is not None and args.random is None:
         raise CliError("--seed: only with --random")
 

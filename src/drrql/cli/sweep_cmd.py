@@ -8,7 +8,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .common import FORMATTER, CliError, nonnegative_int, positive_int
+from .common import FORMATTER, CliError, bounded_int, nonnegative_int, path_text, positive_int
+
+#: Most parallel workers of a sweep (see drrql.sweep.MAX_WORKERS).
+_MAX_WORKERS = 1024
 
 _EXPERIMENT_EPILOG = """\
 examples:
@@ -19,7 +22,11 @@ examples:
 
 Shipped experiments: exp1, exp2, quick, ablations (see drrql/experiments/*.toml), and
 transfer (the GEDS transfer study, the same as 'drrql transfer' with its defaults).
-Rerunning a command skips finished runs and resumes unfinished ones from their checkpoints.
+Rerunning a command skips finished runs, recomputes damaged ones (their files no longer match
+the SHA-256 their manifest records) and resumes unfinished ones from their checkpoints.
+Ctrl-C (or SIGTERM) once: no new runs start, the running ones save a checkpoint and stop
+(exit status 130, 143 for SIGTERM); twice: they end at once. Either way a rerun resumes.
+--out must be new, empty or this experiment's folder; one sweep at a time may use it.
 """
 
 
@@ -28,9 +35,14 @@ def _add_sweep_options(p: Any) -> None:
         "--backend", choices=("local", "ray"), default="local", help="process pool (default) or Ray"
     )
     p.add_argument(
-        "--address", help="Ray cluster address (ray backend; default: start a local instance)"
+        "--address",
+        help="Ray cluster address (only with --backend ray; default: start a local instance)",
     )
-    p.add_argument("--workers", type=positive_int, help="parallel runs (default: one per core)")
+    p.add_argument(
+        "--workers",
+        type=bounded_int(1, _MAX_WORKERS),
+        help=f"parallel runs, 1 … {_MAX_WORKERS} (default: one per core)",
+    )
     p.add_argument(
         "--checkpoint-every",
         type=nonnegative_int,
@@ -52,9 +64,12 @@ def add_experiment_command(subparsers: Any) -> None:
         formatter_class=FORMATTER,
     )
     p.add_argument(
-        "experiment", metavar="NAME|FILE", help="exp1, exp2, quick, ablations or a TOML file"
+        "experiment",
+        metavar="NAME|FILE",
+        type=path_text,
+        help="exp1, exp2, quick, ablations or a TOML file",
     )
-    p.add_argument("--out", metavar="DIR", help="output folder (default runs/NAME)")
+    p.add_argument("--out", metavar="DIR", type=path_text, help="output folder (default runs/NAME)")
     _add_sweep_options(p)
     p.set_defaults(func=cmd_experiment)
 
@@ -64,6 +79,8 @@ def _sweep(experiment_arg: str, out: str | None, args: argparse.Namespace):
 
     from ..sweep import load_experiment, run_experiment
 
+    if args.address is not None and args.backend != "ray":
+        raise CliError("--address: is for a Ray cluster; use it with --backend ray")
     experiment = load_experiment(experiment_arg)
     out_dir = Path(out or Path("runs") / experiment.name)
     t0 = time.perf_counter()
@@ -100,8 +117,10 @@ def add_reproduce_command(subparsers: Any) -> None:
         epilog=_EXPERIMENT_EPILOG,
         formatter_class=FORMATTER,
     )
-    p.add_argument("--experiment", default="exp1", metavar="NAME|FILE", help="default exp1")
-    p.add_argument("--out", metavar="DIR", help="output folder (default runs/NAME)")
+    p.add_argument(
+        "--experiment", default="exp1", metavar="NAME|FILE", type=path_text, help="default exp1"
+    )
+    p.add_argument("--out", metavar="DIR", type=path_text, help="output folder (default runs/NAME)")
     _add_sweep_options(p)
     p.set_defaults(func=cmd_reproduce)
 
@@ -163,7 +182,9 @@ def add_plot_command(subparsers: Any) -> None:
         epilog=_PLOT_EPILOG,
         formatter_class=FORMATTER,
     )
-    p.add_argument("dir", metavar="DIR", help="an experiment folder or a run folder")
+    p.add_argument(
+        "dir", metavar="DIR", type=path_text, help="an experiment folder or a run folder"
+    )
     p.set_defaults(func=cmd_plot)
 
 
@@ -192,7 +213,9 @@ def add_report_command(subparsers: Any) -> None:
         epilog=_REPORT_EPILOG,
         formatter_class=FORMATTER,
     )
-    p.add_argument("dir", metavar="DIR", help="an experiment folder or a run folder")
+    p.add_argument(
+        "dir", metavar="DIR", type=path_text, help="an experiment folder or a run folder"
+    )
     p.add_argument(
         "--search",
         choices=SEARCH_MODES,

@@ -6,7 +6,15 @@ import argparse
 import time
 from typing import Any
 
-from .common import FORMATTER, CliError, nonnegative_int, parse_overrides, positive_int
+from .common import (
+    FORMATTER,
+    MAX_SEED,
+    CliError,
+    bounded_int,
+    parse_overrides,
+    path_text,
+    positive_int,
+)
 
 _TRAIN_EPILOG = """\
 examples:
@@ -56,13 +64,23 @@ def add_train_command(subparsers: Any) -> None:
         help="the learner (default drrql-msav): " + ", ".join(registry.learner_names()),
     )
     p.add_argument("--episodes", type=positive_int, help="n_e, training episodes (default 10000)")
-    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--seed", type=bounded_int(0, MAX_SEED), default=0, help="random seed, ≥ 0 (default 0)"
+    )
     p.add_argument(
         "--preset", choices=sorted(PRESETS), help="named settings bundle (default paper)"
     )
-    p.add_argument("--config", metavar="FILE.toml", help="read fields from a TOML file first")
-    p.add_argument("--out", required=True, metavar="DIR", help="run folder to write")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing non-empty --out")
+    p.add_argument(
+        "--config", metavar="FILE.toml", type=path_text, help="read fields from a TOML file first"
+    )
+    p.add_argument(
+        "--out", required=True, metavar="DIR", type=path_text, help="run folder to write"
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an existing non-empty --out (only a 'drrql train' run folder)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
         "--task",
@@ -71,7 +89,10 @@ def add_train_command(subparsers: Any) -> None:
         help="grid (line-segment hose, default) or geds (the GEDS spline hose, Python-driven)",
     )
     p.add_argument(
-        "--init-from", metavar="DIR", help="geds: start from a grid run folder's tables and vetoes"
+        "--init-from",
+        metavar="DIR",
+        type=path_text,
+        help="geds: start from a grid run folder's tables and vetoes",
     )
     p.add_argument(
         "overrides", nargs="*", metavar="FIELD=VALUE", help="set any task or learner field"
@@ -79,25 +100,53 @@ def add_train_command(subparsers: Any) -> None:
     p.set_defaults(func=cmd_train)
 
 
+def check_train_out(out: Any, overwrite: bool) -> None:
+    """Refuse, before any training, an ``--out`` that could not or must not be written: a file,
+    the current folder or one above it, a non-empty folder without ``--overwrite``, a folder that
+    is not a ``drrql train`` run folder even with it, or a place this process cannot write."""
+    import os
+    from pathlib import Path
+
+    from ..atomic import writable_problem
+    from ..results import not_a_train_run
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise CliError(f"--out: {out} exists and is not a folder")
+    here = Path.cwd().resolve()
+    target = Path(os.path.abspath(out))
+    if target == here or target in here.parents or out.resolve() in (here, *here.parents):
+        raise CliError(f"--out: {out} is the current folder or holds it; choose a new folder")
+    if out.is_dir() and any(out.iterdir()):
+        if not overwrite:
+            raise CliError(f"--out: {out} exists and is not empty (use --overwrite to replace it)")
+        reason = not_a_train_run(out)
+        if reason:
+            raise CliError(f"--out: refusing to replace {out}: {reason}")
+    problem = writable_problem(out)
+    if problem:
+        raise CliError(f"--out: {out} cannot be written: {problem}")
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from ..protocol import train
-    from ..results import check_out_dir, write_run
+    from ..results import write_run
 
     config = run_config_from_args(args)
     out = Path(args.out)
-    try:
-        check_out_dir(out, args.overwrite)
-    except FileExistsError as err:
-        raise CliError(str(err)) from None
+    check_train_out(out, args.overwrite)
     if getattr(args, "task", "grid") == "geds":
         return _cmd_train_geds(args, config, out)
     if getattr(args, "init_from", None):
         raise CliError("--init-from needs --task geds")
     t0 = time.perf_counter()
-    result = train(config, args.seed, progress=None if not args.no_progress else False)
-    write_run(out, result, time.perf_counter() - t0, overwrite=args.overwrite)
+    try:
+        result = train(config, args.seed, progress=None if not args.no_progress else False)
+        write_run(out, result, time.perf_counter() - t0, overwrite=args.overwrite)
+    except KeyboardInterrupt:
+        raise TrainInterrupted(f"interrupted; nothing was written to {out}") from None
     rr = result.first_goal("round_robin") or result.first_goal("joint")
     reached = (
         f"greedy policy first reached the goal at episode {rr.episode}"
@@ -108,9 +157,13 @@ def cmd_train(args: argparse.Namespace) -> int:
         f"wrote {out}: {config.learner.learner}, seed {args.seed}, {config.learner.episodes} episodes, "
         f"{result.local_moves:,} local moves in {result.train_seconds:.1f} s "
         f"(+{result.compile_seconds:.1f} s compile); {reached}; "
-        f"tip cells {result.tip_cells[-1][1] if result.tip_cells else 0}"
+        f"tip cells {result.tip_cells_final} after {config.learner.episodes} episodes"
     )
     return 0
+
+
+class TrainInterrupted(KeyboardInterrupt):
+    """Ctrl-C during ``drrql train``: its message is the one line printed."""
 
 
 def _cmd_train_geds(args: argparse.Namespace, config: Any, out: Any) -> int:
@@ -118,10 +171,17 @@ def _cmd_train_geds(args: argparse.Namespace, config: Any, out: Any) -> int:
     from pathlib import Path
 
     from ..geds.transfer import train_on_geds
-    from ..results import write_run
+    from ..results import RunIntegrityError, verify_run, write_run
 
-    if args.init_from and not (Path(args.init_from) / "tables.npz").is_file():
-        raise CliError(f"--init-from: {args.init_from} has no tables.npz (not a grid run folder)")
+    if args.init_from:
+        if not (Path(args.init_from) / "tables.npz").is_file():
+            raise CliError(
+                f"--init-from: {args.init_from} has no tables.npz (not a grid run folder)"
+            )
+        try:
+            verify_run(args.init_from)
+        except RunIntegrityError as err:
+            raise CliError(f"--init-from: {err}") from None
     try:
         result = train_on_geds(config, args.seed, init_from=args.init_from)
     except ValueError as err:
