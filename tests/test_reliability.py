@@ -678,6 +678,19 @@ def test_bad_numbers_are_refused_with_their_bounds_before_training(
     assert not out.exists()
 
 
+def test_integers_too_large_for_a_float_are_refused_by_name():
+    """Found by the fuzz suite: float(10**400) raised OverflowError."""
+    for make, name in (
+        (lambda: LearnerConfig(alpha=10**400), "alpha"),
+        (lambda: LearnerConfig(tau0=-(10**400)), "tau0"),
+        (lambda: HoseTask(max_segment=10**400), "max_segment"),
+        (lambda: HoseTask(slip=10**400), "slip"),
+    ):
+        with pytest.raises(ConfigError) as info:
+            make()
+        assert info.value.field == name and "bits" in str(info.value)
+
+
 def test_learner_config_refuses_non_finite_temperatures():
     for name in ("tau0", "tau_min"):
         for value in (float("inf"), float("nan"), 1e309, 0.0, -1.0):

@@ -317,7 +317,11 @@ def _number(cfg: Any, name: str) -> float:
     value = getattr(cfg, name)
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ConfigError(name, f"{shown(value)} is not a number")
-    if not math.isfinite(float(value)):
+    try:
+        finite = math.isfinite(float(value))
+    except OverflowError:  # an integer beyond any float
+        raise ConfigError(name, f"{shown(value)} is too large for a number") from None
+    if not finite:
         raise ConfigError(name, f"{shown(value)} is not allowed; must be a finite number")
     object.__setattr__(cfg, name, float(value))
     return float(value)

@@ -62,7 +62,7 @@ def shown(value: object, limit: int = 40) -> str:
     """A short ``repr`` of a value for an error message (huge integers, which ``repr`` may refuse
     to print, and long texts are cut)."""
     if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 100:
-        return f"{'-' if value < 0 else ''}an integer of {value.bit_length()} bits"
+        return f"{'a negative' if value < 0 else 'an'} integer of {value.bit_length()} bits"
     try:
         text = repr(value)
     except Exception:

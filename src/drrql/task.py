@@ -202,7 +202,11 @@ class HoseTask:
             value = getattr(self, name)
             if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
                 raise ConfigError(name, f"{shown(value)} is not a number")
-            if not np.isfinite(float(value)):
+            try:
+                finite = math.isfinite(float(value))
+            except OverflowError:  # an integer beyond any float
+                raise ConfigError(name, f"{shown(value)} is too large for a number") from None
+            if not finite:
                 raise ConfigError(name, f"{shown(value)} is not allowed; must be finite")
             set_(self, name, float(value))
         if not 0 < self.max_segment <= MAX_SEGMENT:
