@@ -102,13 +102,12 @@ class LearnerConfig:
     """drrql-plus: smallest value change that is propagated to predecessors."""
     directed: bool = True
     """drrql-plus: directed exploration (optimism and novelty) instead of the Soft-Max schedule."""
-    novelty: float = 1.0
-    """drrql-plus: β, the novelty bonus β/√n(tip cell) of a cycle's end state (its own counts)."""
     optimism: float = 0.05
     """drrql-plus: U; a safe action a robot never tried in a state is worth U·β (planning and
     acting alike), so a robot tries what it never tried before going round known states."""
-    explore_fraction: float = 0.5
-    """drrql-plus: β and U fall linearly to 0 over this fraction of the episodes."""
+    caution: float = 0.25
+    """drrql-plus: while sweeping, the factor on the bonus of a move whose veto pairs have not all
+    been seen to succeed (its safety unknown to the robot's own modules)."""
     optimistic_cycles: bool = True
     """drrql-plus: while no noise is seen, a pair's value is its best cycle seen (else the mean)."""
     model_memory: float = 1.0
@@ -213,9 +212,8 @@ class LearnerConfig:
         for name, lo, hi, lo_open in (
             ("plan_gamma", 0.0, 1.0, True),
             ("plan_threshold", 0.0, 1.0, False),
-            ("novelty", 0.0, 1e6, False),
             ("optimism", 0.0, 1e6, False),
-            ("explore_fraction", 0.0, 1.0, False),
+            ("caution", 0.0, 1.0, False),
             ("model_memory", 0.0, 1.0, True),
             ("veto_z", 0.0, 10.0, True),
             ("veto_confidence", 0.0, 1.0, True),

@@ -3,41 +3,52 @@
 **What a robot knows** is what D-RR-QL's robots know: the shared state after every local move,
 its own commanded action, and the broadcast rewards with their UTS signals. From the shared
 states before and after a move it reads which of the five actions the mover *executed* (the
-mover's cell changed by that action's displacement), so each robot i builds, on its own, a
-model of the whole round-robin game: a node is (state, turn j), and executing b there leads to
+mover's cell changed by that action's displacement), so each robot i builds, on its own, a model
+of the whole round-robin game: a node is (state, turn j), and executing b there leads to
 
     next(node, b) = (s', j + 1)  with reward r   — or ends the episode (goal or UTS) with r.
 
 Given the executed action the rules are deterministic, so one observation fixes an entry. The
-only noise is the actuator's: a commanded action c is executed as b with a probability the robot
-estimates from its own moves, ``p̂`` = 5/4 · (its own moves whose executed action differed from
-the commanded one) / (its own moves); the same actuator model is assumed for every robot
-[ours]. Robot i keeps its own table of nodes, values, counts and vetoes; it never reads another
+only noise is the actuator's: robot i estimates from its own moves how often an executed action
+is a uniformly random one, p̂ = 5/4 · (own moves executed other than commanded) / (own moves),
+and assumes its teammates' actuators alike [ours]. It also models each teammate's MSAV vetoes,
+by feeding the teammate's observed failures to a copy of the same modules (the robots run the
+same algorithm). Robot i keeps its own table, model, counts and vetoes: it never reads another
 robot's table and sends no message while learning.
 
-**Values** (two heads), with γ_p the planning discount per local move:
+**Values.** With γ_p the planning discount per local move and C(node) the mover's safe actions
+(its own vetoes at robot i's own nodes, the modelled ones at a teammate's):
 
-    Q^e(node, b) = r + γ_p V^e(next)              Q^x(node, b) = γ_p [β_e / n(tip(next)) + V^x(next)]
-    V(node)      = (1 − p̂) max_{c∈C} Q(node, c) + p̂ · mean_b Q(node, b)
+    Q(node, b)  = r + γ_p V(next)     (r alone at a terminal entry)
+    V(node)     = (1 − p̂) max_{c∈C} Q(node, c) + p̂ · mean_b Q(node, b)
 
-(terminal entries: Q^e = r, Q^x = 0). At its own nodes C is the robot's safe set A^e and an
-action it never executed is worth 0 in Q^e and the optimism U_e in Q^x; at a teammate's node C
-is the set of actions seen executed there (what the teammate is known to do). n(c) is the
-robot's own count of states seen with the tip on cell c, β_e the novelty weight. β_e and U_e
-fall linearly to 0 over the first ``explore_episodes`` episodes; then Q^x is no longer used.
+computed for two heads that differ only in what an action never seen executed is worth:
+
+* Q^e (the task's value, the greedy policy's): 0;
+* Q^x (exploration): before any goal was seen, 1 when it is the tip robot's move and the cell
+  its own displacement for that command predicts is one no robot has seen the tip on, else U
+  (``optimism``, small): the robots sweep the tip over new cells on purpose. Once a goal reward
+  was seen (its tip cell is then known to every robot, through the reward), an admissible bound
+  of what the move could still earn: R_goal · γ_p^h, h the fewest local moves in which the tip,
+  one cell per own turn, could reach that cell — optimism that only an improvement can pay, so
+  exploration ends by itself at the best path the model allows. Terminal entries earn 0 before
+  and r after.
 
 **Backups.** Every observed move backs up the entry it revealed; a node whose value moved queues
-its predecessors (the entries that lead to it) with priority γ_p |ΔV|, and between its turns
-each robot sweeps the ``budget`` highest-priority nodes of its queue (prioritized sweeping,
-Moore & Atkeson 1993) or replays ``budget`` random entries (Dyna-Q, Sutton 1990).
+its predecessors with priority γ_p |ΔV|; between its turns each robot sweeps the ``budget``
+highest-priority nodes (prioritized sweeping, Moore & Atkeson 1993) or replays ``budget`` random
+entries (Dyna-Q, Sutton 1990). When a tip cell is first seen, the nodes whose untried tip move
+aimed at it lose their bonus and their predecessors are queued; when the goal is first seen,
+every robot sweeps its whole table until Q^x settles.
 
-**Acting** (``DIRECTED``): at its own node, the argmax over A^e of Q^e + Q^x (untried: U_e), ties
-at random. The greedy policy (evaluations) is the argmax over A^e of Q^e, ties to the lowest
-action. ``SOFTMAX`` and ``EPSILON`` (the paper's schedules on Q^e) are kept for the ablations.
+**Acting** (``DIRECTED``): at its own node, the argmax over A^e of Q^e + Q^x before a goal was
+seen and of Q^x after, ties at random. The greedy policy (evaluations) is the argmax over A^e of
+Q^e, ties to the lowest action. ``SOFTMAX`` and ``EPSILON`` (the paper's schedules on Q^e) are
+kept for the ablations.
 
 **Vetoes**: MSAV's modules fed by the robot's own moves (commanded action) with the confidence
-rule of :mod:`drrql.vetoes`: the first failure vetoes until the robot has seen its action slip,
-a Wilson bound decides afterwards.
+rule of :mod:`drrql.vetoes`: the first failure vetoes until the robot has seen its action slip, a
+Wilson bound decides afterwards.
 """
 
 from __future__ import annotations
@@ -58,17 +69,20 @@ from ...rules import (
     valid_local_move_into,
 )
 from ...tables import find_or_insert
-from ...vetoes import record
+from ...vetoes import allowed_actions, module_keys, record
 from ..base import FIRST_TRAIN_GOAL, LOCAL_MOVES, TRAIN_GOALS, mark_tip
-from ..round_robin.kernel import REPLICATED, UTS_CODE, safe_actions
+from ..round_robin.compose import add_entry
+from ..round_robin.kernel import REPLICATED, UTS_CODE
 
-#: Exploration codes: the paper's two, and directed (optimism and novelty).
+#: Exploration codes: the paper's two, and directed (optimism).
 DIRECTED = 2
 #: Planning codes.
 PLAN_NONE, PLAN_DYNA, PLAN_PRIORITIZED = 0, 1, 2
 UNKNOWN = -1  # an entry never seen executed
 TERMINAL = -2  # an entry that ended the episode
 ALL_ACTIONS = (1 << N_ACTIONS) - 1
+#: Sweeps of the whole table when the goal is first seen (each contracts the error by γ_p).
+GOAL_SWEEPS = 400
 
 
 class PlusParams(NamedTuple):
@@ -81,9 +95,8 @@ class PlusParams(NamedTuple):
     plan: int
     budget: int  # nodes swept, or entries replayed, between two turns of a robot
     threshold: float  # smallest priority that is queued
-    novelty: float  # β at episode 0
-    optimism: float  # U at episode 0, relative to β
-    explore_episodes: int  # β and U fall to 0 over these episodes
+    optimism: float  # U: an untried move that aims at no new tip cell
+    caution: float  # the factor on a sweeping bonus whose move no veto pair has proven safe
     exploration: int
     temp0: float
     temp_min: float
@@ -104,13 +117,14 @@ class PlusArrays(NamedTuple):
     qx: np.ndarray  # (N, rows, 5) float64 Q^x
     nxt: np.ndarray  # (N, rows, 5) int32 row reached by executing the action, UNKNOWN, TERMINAL
     rew: np.ndarray  # (N, rows, 5) float32 its reward
+    code: np.ndarray  # (N, rows) int64 the node's state code
     turn: np.ndarray  # (N, rows) int8 the node's turn (0-based robot to move)
     flags: np.ndarray  # (N, rows) int8 the mover's obstacle flags in the node's state
     tip: np.ndarray  # (N, rows) int32 the tip's cell index in the node's state
     tip_next: np.ndarray  # (N, rows) int32 next row with the same tip cell (−1 none)
-    safe: np.ndarray  # (N, rows) int8 A^e at the robot's last visit of its own node
-    tries: np.ndarray  # (N, rows, 5) int32 own commanded tries of the action
-    last: np.ndarray  # (N, rows) int8 the action last seen executed at the node (−1 none)
+    safe: np.ndarray  # (N, rows) int8 the mover's safe set at robot i's last sight of the node
+    proven: np.ndarray  # (N, rows) int8 … and the actions whose every veto pair has succeeded
+    taken: np.ndarray  # (N, rows) int8 actions the robot commanded at its node this episode
     pred_head: np.ndarray  # (N, rows) int32 first edge into the row (−1 none)
     edge_row: np.ndarray  # (N, edges) int32 the predecessor row of an edge
     edge_next: np.ndarray  # (N, edges) int32 next edge into the same row
@@ -121,9 +135,12 @@ class PlusArrays(NamedTuple):
     heap_pos: np.ndarray  # (N, rows) int32 a row's place in the heap (−1 when absent)
     tip_count: np.ndarray  # (N, cells) int32 each robot's count of tip cells seen
     tip_head: np.ndarray  # (N, cells) int32 first row with that tip cell (−1 none)
+    goal_cell: np.ndarray  # (N,) int64 the tip cell where robot i saw the goal reward (−1 none)
     slips: np.ndarray  # (N, 2) int64 own moves, own moves executed other than commanded
     own_exec: np.ndarray  # (N, 5, 5) int64 own moves commanded c and executed b
-    veto_fails: np.ndarray  # (N, keys, 5) int32
+    team_fails: np.ndarray  # (N, N, keys, 5) int32 robot i's model of robot j's veto failures
+    team_tries: np.ndarray  # (N, N, keys, 5) int32 … and tries
+    veto_fails: np.ndarray  # (N, keys, 5) int32 the robot's own vetoes
     veto_tries: np.ndarray  # (N, keys, 5) int32
     veto_base: np.ndarray  # (modules,) int64
     veto_noisy: np.ndarray  # (N,) bool the robot has seen its own action slip
@@ -195,7 +212,7 @@ def heap_pop(a, i) -> int:
     return top
 
 
-# --------------------------------------------------------------------------- values and backups
+# --------------------------------------------------------------------------- values
 
 
 @njit(cache=True, inline="always")
@@ -208,54 +225,77 @@ def slip_estimate(a, i) -> float:
 
 
 @njit(cache=True, inline="always")
-def untried_value(a, i, row, b, optimism, lay) -> float:
-    """Q^x of an action robot i never executed at its own node: U times the novelty of the tip
-    cell it should lead to — for the tip robot, its cell moved by the displacement its own moves
-    with that command showed most often (the current cell while it never commanded it); for the
-    other robots, the current tip cell."""
+def cell_xy(cell, lay):
+    height = 2 * lay.half_height + 1
+    return cell // height - lay.half_width, cell % height - lay.half_height
+
+
+@njit(cache=True, inline="always")
+def aimed_cell(a, i, row, b, lay) -> int:
+    """The tip cell after the mover executes b at robot i's row: for the tip robot, moved by the
+    displacement robot i's own moves showed most often for that command (−1 while robot i never
+    commanded it, −2 off the grid); for any other mover, the tip's cell."""
     cell = a.tip[i, row]
-    if i == lay.n_robots - 1:
-        seen = a.own_exec[i, b]
-        if seen.max() > 0:
-            d = np.argmax(seen)
-            height = 2 * lay.half_height + 1
-            x = cell // height - lay.half_width + ACTION_DELTAS[d, 0]
-            y = cell % height - lay.half_height + ACTION_DELTAS[d, 1]
-            if abs(x) > lay.half_width or abs(y) > lay.half_height:
-                return optimism  # a cell never seen: full novelty
-            cell = (x + lay.half_width) * height + y + lay.half_height
-    return optimism / max(a.tip_count[i, cell], 1)
+    if a.turn[i, row] != lay.n_robots - 1:
+        return cell
+    seen = a.own_exec[i, b]
+    if seen.max() == 0:
+        return -1
+    d = np.argmax(seen)
+    x, y = cell_xy(cell, lay)
+    x += ACTION_DELTAS[d, 0]
+    y += ACTION_DELTAS[d, 1]
+    if abs(x) > lay.half_width or abs(y) > lay.half_height:
+        return -2
+    return (x + lay.half_width) * (2 * lay.half_height + 1) + y + lay.half_height
+
+
+@njit(cache=True, inline="always")
+def goal_distance(cell, goal, lay) -> int:
+    """Manhattan distance between two cells (indices)."""
+    x, y = cell_xy(cell, lay)
+    gx, gy = cell_xy(goal, lay)
+    return abs(x - gx) + abs(y - gy)
 
 
 @njit(cache=True)
-def node_values(a, i, row, turn, optimism, p_slip, lay):
-    """(V^e, V^x) of robot i's row for the node at ``turn`` (see the module docstring)."""
-    own = turn == i
-    mask = a.safe[i, row] if own else ALL_ACTIONS
+def untried_value(a, i, row, b, p, lay) -> float:
+    """Q^x of executing b at robot i's row when no robot was ever seen doing it there."""
+    goal = a.goal_cell[i]
+    aim = aimed_cell(a, i, row, b, lay)
+    if goal < 0:  # sweeping: a move aimed at a cell the tip never stood on is worth 1
+        bonus = 1.0 if aim >= 0 and a.tip_count[i, aim] == 0 else p.optimism
+        return bonus if a.proven[i, row] >> b & 1 else bonus * p.caution
+    # an admissible bound: the tip, one cell per own turn, needs d more own moves, the next of
+    # which comes (N − 1 − j') mod N + 1 local moves after this one (j' the next turn)
+    n = lay.n_robots
+    if aim >= 0:
+        d = goal_distance(aim, goal, lay)
+    else:  # where a tip move never commanded lands is unknown: it may be a cell closer
+        d = goal_distance(a.tip[i, row], goal, lay) - (a.turn[i, row] == n - 1)
+    if d <= 0:
+        return lay.goal_reward
+    h = (n - 1 - (a.turn[i, row] + 1) % n) % n + 1 + (d - 1) * n
+    return lay.goal_reward * p.plan_gamma**h
+
+
+@njit(cache=True)
+def node_values(a, i, row, p, p_slip, lay):
+    """(V^e, V^x) of robot i's row (see the module docstring)."""
+    mask = a.safe[i, row]
     best_e, best_x = -np.inf, -np.inf
     sum_e, sum_x = 0.0, 0.0
     for b in range(N_ACTIONS):
         known = a.nxt[i, row, b] != UNKNOWN
         e = a.q[i, row, b] if known else 0.0
-        x = a.qx[i, row, b] if known else (untried_value(a, i, row, b, optimism, lay) * own)
+        x = a.qx[i, row, b] if known else untried_value(a, i, row, b, p, lay)
         sum_e += e
         sum_x += x
-        if mask >> b & 1 and (known or own):
+        if mask >> b & 1:
             best_e = max(best_e, e)
             best_x = max(best_x, x)
-    if not own:  # a teammate explores on its own values: expect what it did there last
-        last = a.last[i, row]
-        best_x = a.qx[i, row, last] if last >= 0 else 0.0
-    if best_e == -np.inf:  # a teammate's node with nothing seen executed yet
-        best_e = 0.0
     mean = p_slip / N_ACTIONS
     return (1.0 - p_slip) * best_e + mean * sum_e, (1.0 - p_slip) * best_x + mean * sum_x
-
-
-@njit(cache=True, inline="always")
-def novelty_of(a, i, row) -> float:
-    """1 / n(tip cell of the row's state), n the robot's own count of that cell."""
-    return 1.0 / max(a.tip_count[i, a.tip[i, row]], 1)
 
 
 @njit(cache=True)
@@ -264,20 +304,22 @@ def backup(a, i, row, b, p, p_slip, lay):
     nxt = a.nxt[i, row, b]
     if nxt == UNKNOWN:
         return
+    r = a.rew[i, row, b]
+    r_x = r if a.goal_cell[i] >= 0 else 0.0
     if nxt == TERMINAL:
-        a.q[i, row, b] = a.rew[i, row, b]
-        a.qx[i, row, b] = 0.0
+        a.q[i, row, b] = r
+        a.qx[i, row, b] = r_x
         return
-    ve, vx = node_values(a, i, nxt, a.turn[i, nxt], p.optimism, p_slip, lay)
-    a.q[i, row, b] = a.rew[i, row, b] + p.plan_gamma * ve
-    a.qx[i, row, b] = p.plan_gamma * (novelty_of(a, i, nxt) + vx)
+    ve, vx = node_values(a, i, nxt, p, p_slip, lay)
+    a.q[i, row, b] = r + p.plan_gamma * ve
+    a.qx[i, row, b] = r_x + p.plan_gamma * vx
 
 
 @njit(cache=True, inline="always")
-def row_value(a, i, row, p, beta, p_slip, lay) -> float:
-    """What a row's predecessors read of it: V^e + β_e V^x."""
-    ve, vx = node_values(a, i, row, a.turn[i, row], p.optimism, p_slip, lay)
-    return ve + beta * vx
+def row_value(a, i, row, p, p_slip, lay) -> float:
+    """What a row's predecessors read of it: V^e + V^x."""
+    ve, vx = node_values(a, i, row, p, p_slip, lay)
+    return ve + vx
 
 
 @njit(cache=True)
@@ -293,16 +335,16 @@ def push_predecessors(a, i, row, change, p):
 
 
 @njit(cache=True)
-def refresh_row(a, i, row, p, beta, p_slip, lay):
+def refresh_row(a, i, row, p, p_slip, lay):
     """Back up every known entry of a row; queue its predecessors if its value moved."""
-    before = row_value(a, i, row, p, beta, p_slip, lay)
+    before = row_value(a, i, row, p, p_slip, lay)
     for b in range(N_ACTIONS):
         backup(a, i, row, b, p, p_slip, lay)
-    push_predecessors(a, i, row, row_value(a, i, row, p, beta, p_slip, lay) - before, p)
+    push_predecessors(a, i, row, row_value(a, i, row, p, p_slip, lay) - before, p)
 
 
 @njit(cache=True)
-def plan(a, i, p, beta, rng, lay):
+def plan(a, i, p, rng, lay):
     """Spend robot i's budget of backups between its turns."""
     p_slip = slip_estimate(a, i)
     if p.plan == PLAN_PRIORITIZED:
@@ -310,26 +352,45 @@ def plan(a, i, p, beta, rng, lay):
             row = heap_pop(a, i)
             if row < 0:
                 return
-            refresh_row(a, i, row, p, beta, p_slip, lay)
+            refresh_row(a, i, row, p, p_slip, lay)
     elif p.plan == PLAN_DYNA:
         rows = a.size[i]
         for _ in range(p.budget if rows > 0 else 0):
-            row = rng.integers(0, rows)
-            backup(a, i, row, rng.integers(0, N_ACTIONS), p, p_slip, lay)
+            backup(a, i, rng.integers(0, rows), rng.integers(0, N_ACTIONS), p, p_slip, lay)
+
+
+@njit(cache=True)
+def settle(a, i, p, lay):
+    """Sweep robot i's whole table until no value moves by more than the threshold (at most
+    GOAL_SWEEPS times; the queue is emptied, as every row is fresh afterwards)."""
+    p_slip = slip_estimate(a, i)
+    for _ in range(GOAL_SWEEPS):
+        moved = 0.0
+        for row in range(a.size[i] - 1, -1, -1):
+            for b in range(N_ACTIONS):
+                if a.nxt[i, row, b] != UNKNOWN:
+                    before = a.qx[i, row, b] + a.q[i, row, b]
+                    backup(a, i, row, b, p, p_slip, lay)
+                    moved = max(moved, abs(a.qx[i, row, b] + a.q[i, row, b] - before))
+        if moved <= p.threshold:
+            break
+    while a.heap_size[i] > 0:
+        heap_pop(a, i)
 
 
 # --------------------------------------------------------------------------- observing
 
 
 @njit(cache=True)
-def node_row(a, i, verts, code, turn, lay, scratch):
-    """Robot i's row of the node (state, turn); a new row gets the mover's flags and the tip cell."""
+def node_row(a, i, verts, code, turn, lay, disc_index, scratch):
+    """Robot i's row of the node (state, turn); a new row gets the mover's flags, the tip cell
+    and (through :func:`see_safe`) the mover's safe set."""
     n = lay.n_robots
     row, inserted = find_or_insert(a.keys, a.rowmap, a.size, i, code * n + turn)
     if inserted:
+        a.code[i, row] = code
         a.turn[i, row] = turn
-        if turn == i:  # the robot's own node: its flags key its vetoes
-            a.flags[i, row] = obstacle_flags(verts, turn, lay, scratch, True)
+        a.flags[i, row] = obstacle_flags(verts, turn, lay, scratch, True)
         tip = verts.shape[0] - 1
         cell = (verts[tip, 0] + lay.half_width) * (2 * lay.half_height + 1) + (
             verts[tip, 1] + lay.half_height
@@ -337,8 +398,35 @@ def node_row(a, i, verts, code, turn, lay, scratch):
         a.tip[i, row] = cell
         a.tip_next[i, row] = a.tip_head[i, cell]
         a.tip_head[i, cell] = row
-        a.safe[i, row] = ALL_ACTIONS
+        a.safe[i, row] = ALL_ACTIONS  # until robot i sees the node (see_safe)
     return row
+
+
+@njit(cache=True, inline="always")
+def see_safe(a, i, row, verts, p, lay, disc_index):
+    """Robot i's view of the mover's safe set at the node — its own vetoes at its own node, its
+    model of the teammate's elsewhere — and of the actions those modules have seen succeed in
+    every pair they would touch (``proven``)."""
+    turn = a.turn[i, row]
+    fails = a.veto_fails if turn == i else a.team_fails[i]
+    tries = a.veto_tries if turn == i else a.team_tries[i]
+    if not p.vetoes:
+        a.safe[i, row] = ALL_ACTIONS
+    else:
+        a.safe[i, row] = allowed_actions(
+            fails, tries, a.veto_base, turn, verts, a.flags[i, row], lay, disc_index,
+            p.veto_threshold, p.veto_z, a.veto_noisy[i],
+        )  # fmt: skip
+    keys = module_keys(verts, turn, a.flags[i, row], lay, disc_index, a.veto_base)
+    proven = 1 << (N_ACTIONS - 1)
+    for b in range(N_ACTIONS - 1):
+        ok = True
+        for m in range(len(keys)):
+            if tries[turn, keys[m], b] <= fails[turn, keys[m], b]:
+                ok = False
+        if ok:
+            proven |= 1 << b
+    a.proven[i, row] = proven
 
 
 @njit(cache=True, inline="always")
@@ -353,10 +441,8 @@ def executed_of(verts, new, mover) -> int:
 
 
 @njit(cache=True)
-def observe_move(a, i, row, b, nxt_row, reward, p, beta, lay):
+def observe_move(a, i, row, b, nxt_row, reward, p, lay):
     """Robot i saw executing b at ``row`` lead to ``nxt_row`` (or TERMINAL) with ``reward``."""
-    p_slip = slip_estimate(a, i)
-    a.last[i, row] = b
     if a.nxt[i, row, b] == UNKNOWN:
         a.nxt[i, row, b] = nxt_row
         a.rew[i, row, b] = reward
@@ -366,73 +452,56 @@ def observe_move(a, i, row, b, nxt_row, reward, p, beta, lay):
             a.edge_row[i, edge] = row
             a.edge_next[i, edge] = a.pred_head[i, nxt_row]
             a.pred_head[i, nxt_row] = edge
-    before = row_value(a, i, row, p, beta, p_slip, lay)
-    backup(a, i, row, b, p, p_slip, lay)
-    push_predecessors(a, i, row, row_value(a, i, row, p, beta, p_slip, lay) - before, p)
-
-
-@njit(cache=True, inline="always")
-def _queue_cell(a, i, cell, change, p):
-    """Queue the predecessors of every row of robot i whose tip is on ``cell``."""
-    row = a.tip_head[i, cell]
-    while row >= 0:
-        push_predecessors(a, i, row, change, p)
-        row = a.tip_next[i, row]
+    refresh_row(a, i, row, p, slip_estimate(a, i), lay)
 
 
 @njit(cache=True)
-def count_tip(a, verts, lay, p):
-    """Every robot counts the tip cell of a state it saw. When a cell's count doubles, its
-    novelty 1/n has halved: the predecessors of the rows on that cell and on its four
-    neighbours (whose untried tip moves aim at it) are queued by the size of the drop, so that
-    no value keeps an outdated bonus."""
+def see_tip(a, i, verts, lay, p):
+    """Robot i counts the tip cell of a state it saw. A cell seen for the first time stops being
+    a target: the nodes whose untried tip move aimed at it (tip on a neighbouring cell) have
+    their predecessors queued."""
     tip = verts.shape[0] - 1
     x, y = verts[tip, 0], verts[tip, 1]
     height = 2 * lay.half_height + 1
     cell = (x + lay.half_width) * height + y + lay.half_height
-    for i in range(a.tip_count.shape[0]):
-        count = a.tip_count[i, cell] + 1
-        a.tip_count[i, cell] = count
-        if count >= 2 and count & (count - 1) == 0 and p.novelty > 0.0:
-            change = p.novelty / count
-            _queue_cell(a, i, cell, change, p)
-            for d in range(N_ACTIONS - 1):
-                nx, ny = x - ACTION_DELTAS[d, 0], y - ACTION_DELTAS[d, 1]
-                if abs(nx) <= lay.half_width and abs(ny) <= lay.half_height:
-                    _queue_cell(
-                        a,
-                        i,
-                        (nx + lay.half_width) * height + ny + lay.half_height,
-                        change * p.optimism,
-                        p,
-                    )
+    a.tip_count[i, cell] += 1
+    if a.tip_count[i, cell] != 1 or a.goal_cell[i] >= 0:
+        return
+    for d in range(N_ACTIONS - 1):
+        nx, ny = x - ACTION_DELTAS[d, 0], y - ACTION_DELTAS[d, 1]
+        if abs(nx) <= lay.half_width and abs(ny) <= lay.half_height:
+            row = a.tip_head[i, (nx + lay.half_width) * height + ny + lay.half_height]
+            while row >= 0:
+                if a.turn[i, row] == lay.n_robots - 1:
+                    push_predecessors(a, i, row, 1.0, p)
+                row = a.tip_next[i, row]
 
 
 # --------------------------------------------------------------------------- acting
 
 
 @njit(cache=True, inline="always")
-def _directed_value(a, i, row, b, beta, optimism, lay) -> float:
-    if a.nxt[i, row, b] == UNKNOWN:
-        return beta * untried_value(a, i, row, b, optimism, lay)
-    return a.q[i, row, b] + beta * a.qx[i, row, b]
+def _directed_value(a, i, row, b, p, lay) -> float:
+    x = a.qx[i, row, b] if a.nxt[i, row, b] != UNKNOWN else untried_value(a, i, row, b, p, lay)
+    if a.goal_cell[i] >= 0:
+        return x  # the optimistic task value
+    return (a.q[i, row, b] if a.nxt[i, row, b] != UNKNOWN else 0.0) + x
 
 
 @njit(cache=True)
-def directed_action(a, i, row, allowed, beta, optimism, rng, lay) -> int:
-    """argmax over allowed actions of Q^e + β_e Q^x (never executed: 0 + β_e · its untried
-    value), ties at random; once exploration is over (β_e = 0), the argmax of Q^e."""
+def directed_action(a, i, row, allowed, p, lay, rng) -> int:
+    """The argmax over allowed actions of the behaviour value (module docstring), ties at random."""
     best, count = -np.inf, 0
     for b in range(N_ACTIONS):
         if allowed >> b & 1:
-            v = _directed_value(a, i, row, b, beta, optimism, lay)
+            v = _directed_value(a, i, row, b, p, lay)
             if v > best:
                 best, count = v, 1
             elif v == best:
                 count += 1
     pick = rng.integers(0, count)
     for b in range(N_ACTIONS):
-        if allowed >> b & 1 and _directed_value(a, i, row, b, beta, optimism, lay) == best:
+        if allowed >> b & 1 and _directed_value(a, i, row, b, p, lay) == best:
             if pick == 0:
                 return b
             pick -= 1
@@ -445,32 +514,36 @@ def directed_action(a, i, row, allowed, beta, optimism, rng, lay) -> int:
 @njit(cache=True)
 def train_episode(lay, disc_index, start, p, episode, rng, a, buffers):
     """One training episode of drrql-plus (see the module docstring)."""
-    verts, new, scratch = buffers
+    verts, new, scratch, touched = buffers
     n = lay.n_robots
-    explore = max(0.0, 1.0 - episode / p.explore_episodes) if p.explore_episodes > 0 else 0.0
-    beta = p.novelty * explore
     temperature = schedule(p.temp0, p.temp_min, episode, p.n_episodes)
     copy_vertices(start, verts)
     code = encode_state(verts, lay, disc_index)
     mark_tip(verts, lay, a.tip_seen, a.counters)
-    count_tip(a, verts, lay, p)
+    for i in range(n):
+        see_tip(a, i, verts, lay, p)
+    rows = np.empty(n, dtype=np.int64)
     for t in range(lay.max_cycles * n):
         mover = t % n
-        row = node_row(a, mover, verts, code, mover, lay, scratch)
-        allowed = safe_actions(
-            a.veto_fails, a.veto_tries, a.veto_base, a.veto_noisy, p, verts, mover,
-            a.flags[mover, row], lay, disc_index,
-        )  # fmt: skip
-        a.safe[mover, row] = allowed
-        plan(a, mover, p, beta, rng, lay)  # between its turns: just before acting
+        for i in range(n):  # every robot finds the node in its own table
+            rows[i] = node_row(a, i, verts, code, mover, lay, disc_index, scratch)
+            see_safe(a, i, rows[i], verts, p, lay, disc_index)
+        row = rows[mover]
+        allowed = a.safe[mover, row]
+        plan(a, mover, p, rng, lay)  # between its turns: just before acting
+        refresh_row(a, mover, row, p, slip_estimate(a, mover), lay)
         if p.exploration == DIRECTED:
-            action = directed_action(a, mover, row, allowed, beta, p.optimism, rng, lay)
+            # back at a node in the same episode: what it did here before brought it back, so it
+            # does something else (while anything else is safe) — no loop outlives an episode
+            fresh = allowed & ~a.taken[mover, row]
+            commanded = directed_action(a, mover, row, fresh if fresh else allowed, p, lay, rng)
+            if a.taken[mover, row] == 0:
+                touched[t] = row
+            a.taken[mover, row] |= 1 << commanded
         else:
-            action = select(
+            commanded = select(
                 a.q[mover, row], allowed, p.exploration, temperature, rng, p.lowest_ties
             )
-        a.tries[mover, row, action] += 1
-        commanded = action
         action = slip_action(commanded, lay, rng)
         outcome, bits = valid_local_move_into(verts, mover, action, lay, new)
         reward = reward_of(outcome, bits, lay)
@@ -486,26 +559,43 @@ def train_episode(lay, disc_index, start, p, episode, rng, a, buffers):
                 a.veto_fails, a.veto_tries, a.veto_base, mover, verts, a.flags[mover, row], lay,
                 disc_index, commanded, bits,
             )  # fmt: skip
+            for i in range(n):  # every robot's model of the mover's vetoes
+                if i != mover:
+                    record(
+                        a.team_fails[i], a.team_tries[i], a.veto_base, mover, verts,
+                        a.flags[i, rows[i]], lay, disc_index, executed, bits,
+                    )  # fmt: skip
         next_code = UTS_CODE if bits else encode_state(new, lay, disc_index)
-        for i in range(n):  # every robot sees the move
-            seen = row if i == mover else node_row(a, i, verts, code, mover, lay, scratch)
-            nxt_row = (
-                TERMINAL
-                if outcome != OK
-                else node_row(a, i, new, next_code, (mover + 1) % n, lay, scratch)
+        goal_cell = -1
+        if outcome == GOAL:
+            tip = new.shape[0] - 1
+            goal_cell = (new[tip, 0] + lay.half_width) * (2 * lay.half_height + 1) + (
+                new[tip, 1] + lay.half_height
             )
-            observe_move(a, i, seen, executed, nxt_row, reward, p, beta, lay)
+        for i in range(n):  # every robot sees the move
+            nxt_row = TERMINAL
+            if outcome == OK:
+                nxt_row = node_row(a, i, new, next_code, (mover + 1) % n, lay, disc_index, scratch)
+            observe_move(a, i, rows[i], executed, nxt_row, reward, p, lay)
+            if goal_cell >= 0 and a.goal_cell[i] < 0:  # the goal, seen for the first time
+                a.goal_cell[i] = goal_cell
+                settle(a, i, p, lay)
         if outcome != OK:
             if outcome == GOAL:
                 a.counters[TRAIN_GOALS] += 1
                 if a.counters[FIRST_TRAIN_GOAL] < 0:
                     a.counters[FIRST_TRAIN_GOAL] = episode
                 mark_tip(new, lay, a.tip_seen, a.counters)
-            return
+            break
         copy_vertices(new, verts)
         code = next_code
         mark_tip(verts, lay, a.tip_seen, a.counters)
-        count_tip(a, verts, lay, p)
+        for i in range(n):
+            see_tip(a, i, verts, lay, p)
+    for t in range(lay.max_cycles * n):  # forget this episode's visits
+        if touched[t] >= 0:
+            a.taken[t % n, touched[t]] = 0
+            touched[t] = -1
 
 
 @njit(cache=True)
@@ -515,12 +605,38 @@ def train_episodes(lay, disc_index, start, p, first_episode, last_episode, rng, 
     headroom = lay.max_cycles * lay.n_robots + 2
     row_capacity = min(a.q.shape[1], a.keys.shape[1] // 2)
     edge_capacity = a.edge_row.shape[1]
-    buffers = (np.empty_like(start), np.empty_like(start), np.empty_like(start))
+    touched = np.full(lay.max_cycles * lay.n_robots, -1, dtype=np.int64)
+    buffers = (np.empty_like(start), np.empty_like(start), np.empty_like(start), touched)
     for episode in range(first_episode, last_episode):
         if a.size.max() + headroom > row_capacity or a.edge_count.max() + headroom > edge_capacity:
             return episode
         train_episode(lay, disc_index, start, p, episode, rng, a, buffers)
     return last_episode
+
+
+@njit(cache=True)
+def predict_executed(
+    arrays, p, owner, row, action, code, prob, is_terminal, codes, probs, terminal, m
+):
+    """drrql-plus's prediction for the composition (Eq. 15): commanding ``action`` at robot
+    ``owner``'s row executes each b with probability (1 − p̂)[b = action] + p̂/5, and each
+    executed b leads where the robot saw it lead (an entry never seen keeps the state, as the
+    composition does for a state without a transition)."""
+    if row < 0 or arrays.nxt[owner, row, action] == UNKNOWN:
+        return add_entry(codes, probs, terminal, m, code, prob, is_terminal)
+    p_slip = slip_estimate(arrays, owner)
+    for b in range(N_ACTIONS):
+        share = prob * ((1.0 - p_slip) * (b == action) + p_slip / N_ACTIONS)
+        if share == 0.0:
+            continue
+        nxt = arrays.nxt[owner, row, b]
+        if nxt == UNKNOWN:
+            m = add_entry(codes, probs, terminal, m, code, share, False)
+        elif nxt == TERMINAL:
+            m = add_entry(codes, probs, terminal, m, UTS_CODE, share, True)
+        else:
+            m = add_entry(codes, probs, terminal, m, arrays.code[owner, nxt], share, False)
+    return m
 
 
 __all__ = [
@@ -533,5 +649,6 @@ __all__ = [
     "SOFTMAX",
     "PlusArrays",
     "PlusParams",
+    "predict_executed",
     "train_episodes",
 ]

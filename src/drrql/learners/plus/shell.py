@@ -18,6 +18,7 @@ from ...explore import EPSILON_GREEDY, SOFTMAX
 from ...tables import SparseTable
 from ...vetoes import check_key_layout, key_layout, new_vetoes
 from ..base import TrainingRecord
+from ..round_robin.compose import evaluate_composed, message_buffers
 from ..round_robin.kernel import evaluate_round_robin
 from .kernel import (
     DIRECTED,
@@ -28,6 +29,7 @@ from .kernel import (
     UNKNOWN,
     PlusArrays,
     PlusParams,
+    predict_executed,
     train_episodes,
 )
 
@@ -52,9 +54,8 @@ def make_plus_params(task: Any, cfg: Any) -> PlusParams:
         plan=PLAN_CODES[cfg.plan],
         budget=cfg.plan_budget,
         threshold=cfg.plan_threshold,
-        novelty=cfg.novelty,
         optimism=cfg.optimism,
-        explore_episodes=int(round(cfg.explore_fraction * cfg.episodes)),
+        caution=cfg.caution,
         exploration=exploration,
         temp0=temp0,
         temp_min=temp_min,
@@ -70,12 +71,12 @@ class PlusLearner(TrainingRecord):
     model, predecessor edges, a priority queue, tip counts, an actuator-slip estimate and
     noise-proof vetoes (see :mod:`.kernel`)."""
 
-    POLICIES: tuple[str, ...] = ("round_robin",)
+    POLICIES: tuple[str, ...] = ("round_robin", "composed")
     FORMAT_VERSION = 1
     #: Per-robot arrays outside the table (row-independent), saved under ``robot{i}.``.
     ROBOT_ARRAYS = (
-        "edge_row", "edge_next", "edge_count", "heap_size", "tip_count", "tip_head", "slips",
-        "own_exec", "veto_noisy",
+        "edge_row", "edge_next", "edge_count", "heap_size", "tip_count", "tip_head", "goal_cell",
+        "slips", "own_exec", "team_fails", "team_tries", "veto_noisy",
     )  # fmt: skip
 
     def __init__(self, task: Any, cfg: Any, rows: int = 4096) -> None:
@@ -89,13 +90,14 @@ class PlusLearner(TrainingRecord):
                 "qx": ((N_ACTIONS,), "float64", 0.0),
                 "nxt": ((N_ACTIONS,), "int32", UNKNOWN),
                 "rew": ((N_ACTIONS,), "float32", 0.0),
+                "code": ((), "int64", -1),
                 "turn": ((), "int8", 0),
                 "flags": ((), "int8", 0),
                 "tip": ((), "int32", 0),
                 "tip_next": ((), "int32", -1),
                 "safe": ((), "int8", 0),
-                "tries": ((N_ACTIONS,), "int32", 0),
-                "last": ((), "int8", -1),
+                "proven": ((), "int8", 0),
+                "taken": ((), "int8", 0),
                 "pred_head": ((), "int32", -1),
                 "heap_row": ((), "int32", -1),
                 "heap_pri": ((), "float64", 0.0),
@@ -110,9 +112,12 @@ class PlusLearner(TrainingRecord):
         cells = (2 * task.half_width + 1) * (2 * task.half_height + 1)
         self.tip_count = np.zeros((n, cells), dtype=np.int32)
         self.tip_head = np.full((n, cells), -1, dtype=np.int32)
+        self.goal_cell = np.full(n, -1, dtype=np.int64)
         self.slips = np.zeros((n, 2), dtype=np.int64)
         self.own_exec = np.zeros((n, N_ACTIONS, N_ACTIONS), dtype=np.int64)
         self.vetoes = new_vetoes(task)
+        self.team_fails = np.zeros((n, *self.vetoes.fails.shape), dtype=np.int32)
+        self.team_tries = np.zeros((n, *self.vetoes.fails.shape), dtype=np.int32)
         self.veto_noisy = np.zeros(n, dtype=np.bool_)
         self._new_record(task)
 
@@ -120,11 +125,14 @@ class PlusLearner(TrainingRecord):
         """The kernels' view of every array (fetch again after the tables grew)."""
         t, v = self.table, self.vetoes
         return PlusArrays(
-            t.keys, t.rowmap, t.size, t["q"], t["qx"], t["nxt"], t["rew"], t["turn"], t["flags"],
-            t["tip"], t["tip_next"], t["safe"], t["tries"], t["last"], t["pred_head"], self.edge_row,
-            self.edge_next, self.edge_count, t["heap_row"], t["heap_pri"], self.heap_size,
-            t["heap_pos"], self.tip_count, self.tip_head, self.slips, self.own_exec, v.fails, v.tries, v.base, self.veto_noisy, self.tip_seen,
-            self.counters,
+            t.keys, t.rowmap, t.size, t["q"], t["qx"], t["nxt"], t["rew"], t["code"], t["turn"],
+            t["flags"],
+            t["tip"], t["tip_next"], t["safe"], t["proven"], t["taken"], t["pred_head"], self.edge_row,
+            self.edge_next,
+            self.edge_count, t["heap_row"], t["heap_pri"], self.heap_size, t["heap_pos"],
+            self.tip_count, self.tip_head, self.goal_cell, self.slips, self.own_exec,
+            self.team_fails, self.team_tries, v.fails, v.tries, v.base, self.veto_noisy,
+            self.tip_seen, self.counters,
         )  # fmt: skip
 
     def _reserve_edges(self, headroom: int) -> None:
@@ -161,7 +169,12 @@ class PlusLearner(TrainingRecord):
                 task.layout, task.disc_index, task.start_vertices, self.params, max_cycles, rng,
                 self.arrays(),
             )  # fmt: skip
-        raise ValueError(f"policy: {policy!r} is not allowed; choose round_robin")
+        if policy == "composed":
+            return evaluate_composed(
+                task.layout, task.disc, task.disc_index, task.start_vertices, self.params,
+                max_cycles, rng, self.arrays(), message_buffers(task), predict_executed,
+            )  # fmt: skip
+        raise ValueError(f"policy: {policy!r} is not allowed; choose round_robin or composed")
 
     def q_values(self, robot: int, positions: Any, head: str = "q") -> np.ndarray:
         """Q^e (``head="q"``) or Q^x (``"qx"``) of robot i at positions (zeros when unvisited)."""
@@ -192,6 +205,9 @@ class PlusLearner(TrainingRecord):
             out[f"robot{i}.tip_count"] = self.tip_count[i]
             out[f"robot{i}.slips"] = self.slips[i]
             out[f"robot{i}.own_exec"] = self.own_exec[i]
+            out[f"robot{i}.goal_cell"] = self.goal_cell[i : i + 1]
+            out[f"robot{i}.team_fails"] = self.team_fails[i]
+            out[f"robot{i}.team_tries"] = self.team_tries[i]
             out[f"robot{i}.tip_head"] = self.tip_head[i]
             out[f"robot{i}.veto_noisy"] = self.veto_noisy[i : i + 1]
             out[f"robot{i}.veto_fails"] = self.vetoes.fails[i]
@@ -222,6 +238,9 @@ class PlusLearner(TrainingRecord):
             self.tip_count[i] = arrays[f"robot{i}.tip_count"]
             self.slips[i] = arrays[f"robot{i}.slips"]
             self.own_exec[i] = arrays[f"robot{i}.own_exec"]
+            self.goal_cell[i] = int(arrays[f"robot{i}.goal_cell"][0])
+            self.team_fails[i] = arrays[f"robot{i}.team_fails"]
+            self.team_tries[i] = arrays[f"robot{i}.team_tries"]
             self.tip_head[i] = arrays[f"robot{i}.tip_head"]
             self.veto_noisy[i] = bool(arrays[f"robot{i}.veto_noisy"][0])
             self.vetoes.fails[i] = arrays[f"robot{i}.veto_fails"]

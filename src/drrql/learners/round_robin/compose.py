@@ -38,7 +38,7 @@ MAX_MESSAGE = 1 << 15
 
 
 @njit(cache=True)
-def _add_entry(codes, probs, terminal, m, code, prob, is_terminal):
+def add_entry(codes, probs, terminal, m, code, prob, is_terminal):
     """Add probability mass to ``code`` in the message (merging duplicates); returns the new size."""
     for j in range(m):
         if codes[j] == code:
@@ -53,16 +53,35 @@ def _add_entry(codes, probs, terminal, m, code, prob, is_terminal):
 
 
 @njit(cache=True)
-def composed_actions(lay, disc, disc_index, p, code0, arrays, actions, buffers):
+def predict_counted(
+    arrays, p, owner, row, action, code, prob, is_terminal, codes, probs, terminal, m
+):
+    """The D-RR-QL family's prediction: robot ``owner``'s counted one-move model of (row,
+    action) spreads the entry's mass over the next states seen; returns the message's size."""
+    model_next, model_count = arrays.model_next, arrays.model_count
+    total = 0
+    if row >= 0:
+        for k in range(model_next.shape[3]):
+            total += model_count[owner, row, action, k]
+    if total == 0:
+        return add_entry(codes, probs, terminal, m, code, prob, is_terminal)
+    for k in range(model_next.shape[3]):
+        c = model_next[owner, row, action, k]
+        if c == -1:
+            break
+        ends = c == UTS_CODE or arrays.model_reward[owner, row, action, k] > 0.0
+        share = prob * model_count[owner, row, action, k] / total
+        m = add_entry(codes, probs, terminal, m, c, share, ends)
+    return m
+
+
+@njit(cache=True)
+def composed_actions(lay, disc, disc_index, p, code0, arrays, actions, buffers, predict):
     """Fill ``actions`` (N,) with the composed joint action at state ``code0`` (Eq. 15);
-    ``arrays``: the learner's :class:`~.kernel.RRArrays`."""
+    ``arrays``: the learner's arrays; ``predict``: its one-move model (see
+    :func:`predict_counted`)."""
     codes, probs, terminal, codes2, probs2, terminal2, rows, verts, scratch = buffers
     q, flags = arrays.q, arrays.flags
-    model_next, model_count, model_reward = (
-        arrays.model_next,
-        arrays.model_count,
-        arrays.model_reward,
-    )
     n = lay.n_robots
     m = 1
     codes[0] = code0
@@ -108,21 +127,13 @@ def composed_actions(lay, disc, disc_index, p, code0, arrays, actions, buffers):
         actions[i] = best
         m2 = 0
         for j in range(m):
-            row = rows[j]
-            total = 0
-            if row >= 0:
-                for k in range(model_next.shape[3]):
-                    total += model_count[owner, row, best, k]
-            if total == 0:
-                m2 = _add_entry(codes2, probs2, terminal2, m2, codes[j], probs[j], terminal[j])
-                continue
-            for k in range(model_next.shape[3]):
-                c = model_next[owner, row, best, k]
-                if c == -1:
-                    break
-                is_terminal = c == UTS_CODE or model_reward[owner, row, best, k] > 0.0
-                share = probs[j] * model_count[owner, row, best, k] / total
-                m2 = _add_entry(codes2, probs2, terminal2, m2, c, share, is_terminal)
+            if terminal[j]:
+                m2 = add_entry(codes2, probs2, terminal2, m2, codes[j], probs[j], True)
+            else:
+                m2 = predict(
+                    arrays, p, owner, rows[j], best, codes[j], probs[j], False, codes2, probs2,
+                    terminal2, m2,
+                )  # fmt: skip
         for j in range(m2):
             codes[j], probs[j], terminal[j] = codes2[j], probs2[j], terminal2[j]
         m = m2
@@ -145,7 +156,7 @@ def message_buffers(task) -> tuple:
 
 
 @njit(cache=True)
-def evaluate_composed(lay, disc, disc_index, start, p, max_steps, rng, arrays, buffers):
+def evaluate_composed(lay, disc, disc_index, start, p, max_steps, rng, arrays, buffers, predict):
     """One episode of the composed joint policy: (return Σ γ^{N·j} r_j, outcome, joint steps)."""
     n = lay.n_robots
     verts = start.copy()
@@ -159,7 +170,7 @@ def evaluate_composed(lay, disc, disc_index, start, p, max_steps, rng, arrays, b
     steps = 0
     for _ in range(max_steps):
         code = encode_state(verts, lay, disc_index)
-        composed_actions(lay, disc, disc_index, p, code, arrays, actions, buffers)
+        composed_actions(lay, disc, disc_index, p, code, arrays, actions, buffers, predict)
         for r in range(n):
             executed[r] = slip_action(actions[r], lay, rng)
         outcome, bits = joint_move_into(verts, executed, lay, new)
