@@ -95,28 +95,27 @@ class LearnerConfig:
     plan: str = "prioritized"
     """drrql-plus backups between turns: "prioritized" (sweeping), "dyna" (random replay), "none"."""
     plan_budget: int = 20
-    """drrql-plus: backups (rows swept, or pairs replayed) after each of a robot's real cycles."""
+    """drrql-plus: backups (nodes swept, or entries replayed) between two turns of a robot."""
     plan_gamma: float = 0.99
     """drrql-plus: the discount γ_p per local move its planning uses (returns are reported at γ)."""
     plan_threshold: float = 1e-6
     """drrql-plus: smallest value change that is propagated to predecessors."""
     directed: bool = True
-    """drrql-plus: directed exploration (optimism and novelty) instead of the Soft-Max schedule."""
+    """drrql-plus: directed exploration (the tip's sweep, then optimism bounded by the goal's
+    distance) instead of the Soft-Max / ε-greedy schedule on Q."""
     optimism: float = 0.05
-    """drrql-plus: U; a safe action a robot never tried in a state is worth U·β (planning and
-    acting alike), so a robot tries what it never tried before going round known states."""
+    """drrql-plus: while sweeping, the exploration value of an untried move that aims at no new
+    tip cell (one aimed at a new cell is worth 1)."""
     caution: float = 0.25
-    """drrql-plus: while sweeping, the factor on the bonus of a move whose veto pairs have not all
-    been seen to succeed (its safety unknown to the robot's own modules)."""
-    optimistic_cycles: bool = True
-    """drrql-plus: while no noise is seen, a pair's value is its best cycle seen (else the mean)."""
-    model_memory: float = 1.0
-    """drrql-plus: old cycle-model weights decay by this factor at each new observation."""
-    cycle_slots: int = 4
-    """drrql-plus: successors kept per (state, action) in the cycle model (the lightest is replaced)."""
+    """drrql-plus: while sweeping, the factor on the value of an untried move whose veto pairs
+    have not all been seen to succeed (its safety unknown to the robot's own modules)."""
     noise_proof_vetoes: bool = True
-    """drrql-plus: the confidence veto rule (first failure until noise is seen, then a Wilson
-    bound) instead of the threshold rule."""
+    """drrql-plus, failures blamed on the command: the confidence veto rule (first failure until
+    noise is seen, then a Wilson bound) instead of the threshold rule."""
+    veto_executed: bool = True
+    """drrql-plus: a failure is blamed on the action the robot saw itself execute (its
+    displacement), not the one it commanded; the rules being deterministic given the executed
+    action, the first failure is then proof, with or without slip."""
     veto_z: float = 1.64
     """drrql-plus: z of the Wilson bound of the confidence veto rule."""
     veto_confidence: float = 0.5
@@ -131,6 +130,12 @@ class LearnerConfig:
             ("veto_threshold", 0.0, 1.0, False),
             ("epsilon0", 0.0, 1.0, False),
             ("epsilon_min", 0.0, 1.0, False),
+            ("plan_gamma", 0.0, 1.0, True),
+            ("plan_threshold", 0.0, 1.0, False),
+            ("optimism", 0.0, 1.0, False),
+            ("caution", 0.0, 1.0, False),
+            ("veto_z", 0.0, 10.0, True),
+            ("veto_confidence", 0.0, 1.0, True),
         ):
             value = _number(self, name)
             if not (lo < value <= hi if lo_open else lo <= value <= hi):
@@ -173,13 +178,17 @@ class LearnerConfig:
             ("exploration", EXPLORATIONS),
             ("bootstrap", ("cycle", "step")),
             ("tie_break", ("random", "lowest")),
+            ("plan", PLANS),
         ):
             if getattr(self, name) not in allowed:
                 raise ConfigError(
                     name,
                     f"{shown(getattr(self, name))} is not allowed; choose one of {', '.join(allowed)}",
                 )
-        for name in ("watkins", "optimistic", "update_on_failure", "goal_bootstrap"):
+        for name in (
+            "watkins", "optimistic", "update_on_failure", "goal_bootstrap", "directed",
+            "noise_proof_vetoes", "veto_executed",
+        ):  # fmt: skip
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(
                     name, f"{shown(getattr(self, name))} is not allowed; must be true or false"
@@ -195,7 +204,6 @@ class LearnerConfig:
             object.__setattr__(
                 self, "coordination_edges", _coordination_edges(self.coordination_edges)
             )
-        self._check_plus_fields()
         if self.vetoes is not None and not isinstance(self.vetoes, bool):
             raise ConfigError(
                 "vetoes", f"{shown(self.vetoes)} is not allowed; must be true, false or unset"
@@ -206,44 +214,6 @@ class LearnerConfig:
                 "eligibility traces need the TD errors of every robot: use the communication-free "
                 "(drrql, drrql-msav) or centralized learner, or lam = 0",
             )
-
-    def _check_plus_fields(self) -> None:
-        """drrql-plus's fields: every number finite and inside its stated range."""
-        for name, lo, hi, lo_open in (
-            ("plan_gamma", 0.0, 1.0, True),
-            ("plan_threshold", 0.0, 1.0, False),
-            ("optimism", 0.0, 1e6, False),
-            ("caution", 0.0, 1.0, False),
-            ("model_memory", 0.0, 1.0, True),
-            ("veto_z", 0.0, 10.0, True),
-            ("veto_confidence", 0.0, 1.0, True),
-        ):
-            value = _number(self, name)
-            if not (lo < value <= hi if lo_open else lo <= value <= hi):
-                raise ConfigError(
-                    name,
-                    f"{value} is not allowed; must lie in {'(' if lo_open else '['}{lo}, {hi}]",
-                )
-        for name, lo, hi in (("plan_budget", 0, 100_000), ("cycle_slots", 1, 64)):
-            value = getattr(self, name)
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, numbers.Integral)
-                or not lo <= value <= hi
-            ):
-                raise ConfigError(
-                    name, f"{value!r} is not allowed; must be an integer in {lo} … {hi}"
-                )
-            object.__setattr__(self, name, int(value))
-        if self.plan not in PLANS:
-            raise ConfigError(
-                "plan", f"{self.plan!r} is not allowed; choose one of {', '.join(PLANS)}"
-            )
-        for name in ("directed", "optimistic_cycles", "noise_proof_vetoes"):
-            if not isinstance(getattr(self, name), bool):
-                raise ConfigError(
-                    name, f"{getattr(self, name)!r} is not allowed; must be true or false"
-                )
 
     @property
     def spec(self) -> registry.LearnerSpec:
@@ -273,6 +243,7 @@ MAX_TEMPERATURE = 1e6
 #: 64 bits and every array the protocol allocates within memory).
 INTEGER_BOUNDS = (
     ("max_traces", 1, 1_000_000),
+    ("plan_budget", 0, 100_000),
     ("episodes", 1, 1_000_000_000),
     ("eval_start", 1, 1_000_000_000),
     ("eval_every", 1, 1_000_000_000),

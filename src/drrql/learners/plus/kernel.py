@@ -103,6 +103,7 @@ class PlusParams(NamedTuple):
     n_episodes: int
     veto_threshold: float
     veto_z: float
+    veto_executed: bool  # blame the executed action (read off the displacement), not the command
     lowest_ties: bool
 
 
@@ -281,20 +282,26 @@ def untried_value(a, i, row, b, p, lay) -> float:
 
 @njit(cache=True)
 def node_values(a, i, row, p, p_slip, lay):
-    """(V^e, V^x) of robot i's row (see the module docstring)."""
+    """(V^e, V^x) of robot i's row (see the module docstring). In the slip term, an executed
+    action never seen at the node counts 0 for Q^e and, for Q^x, as much as the best choice
+    (exploring does not fear what it has not seen yet)."""
     mask = a.safe[i, row]
     best_e, best_x = -np.inf, -np.inf
-    sum_e, sum_x = 0.0, 0.0
+    sum_e, sum_x, unseen = 0.0, 0.0, 0
     for b in range(N_ACTIONS):
         known = a.nxt[i, row, b] != UNKNOWN
         e = a.q[i, row, b] if known else 0.0
         x = a.qx[i, row, b] if known else untried_value(a, i, row, b, p, lay)
         sum_e += e
-        sum_x += x
+        if known:
+            sum_x += x
+        else:
+            unseen += 1
         if mask >> b & 1:
             best_e = max(best_e, e)
             best_x = max(best_x, x)
     mean = p_slip / N_ACTIONS
+    sum_x += unseen * best_x
     return (1.0 - p_slip) * best_e + mean * sum_e, (1.0 - p_slip) * best_x + mean * sum_x
 
 
@@ -555,9 +562,10 @@ def train_episode(lay, disc_index, start, p, episode, rng, a, buffers):
             a.slips[mover, 1] += 1
             a.veto_noisy[mover] = True
         if p.vetoes:
+            blamed = executed if p.veto_executed else commanded
             record(
                 a.veto_fails, a.veto_tries, a.veto_base, mover, verts, a.flags[mover, row], lay,
-                disc_index, commanded, bits,
+                disc_index, blamed, bits,
             )  # fmt: skip
             for i in range(n):  # every robot's model of the mover's vetoes
                 if i != mover:

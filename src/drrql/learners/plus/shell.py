@@ -38,6 +38,7 @@ PLAN_CODES = {"none": PLAN_NONE, "dyna": PLAN_DYNA, "prioritized": PLAN_PRIORITI
 
 def make_plus_params(task: Any, cfg: Any) -> PlusParams:
     """Kernel parameters from a HoseTask and a LearnerConfig."""
+    confidence = cfg.noise_proof_vetoes and not cfg.veto_executed
     exploration = (
         DIRECTED
         if cfg.directed
@@ -60,8 +61,11 @@ def make_plus_params(task: Any, cfg: Any) -> PlusParams:
         temp0=temp0,
         temp_min=temp_min,
         n_episodes=cfg.episodes,
-        veto_threshold=cfg.veto_confidence if cfg.noise_proof_vetoes else cfg.veto_threshold,
-        veto_z=cfg.veto_z if cfg.noise_proof_vetoes else 0.0,
+        # blamed on the executed action, a failure is proof, noise or not; blamed on the command,
+        # it is evidence, weighed by the confidence rule once noise is seen
+        veto_threshold=cfg.veto_confidence if confidence else cfg.veto_threshold,
+        veto_z=cfg.veto_z if confidence else 0.0,
+        veto_executed=cfg.veto_executed,
         lowest_ties=cfg.tie_break == "lowest",
     )
 

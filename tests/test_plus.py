@@ -1,0 +1,250 @@
+"""drrql-plus (docs/spec.md §6): backups computed by hand, prioritized sweeping against value
+iteration, vetoes at the first failure without noise and noise-proof vetoes with it, the greedy
+optimum on small tasks, and an exact resume."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_drrql import TINY2, value_iteration
+
+from drrql import HoseTask
+from drrql.config import LearnerConfig, RunConfig
+from drrql.constants import DOWN, LEFT, NONE, RIGHT, UP
+from drrql.errors import ConfigError, TrainingStoppedError
+from drrql.learners.plus import PlusLearner
+from drrql.learners.plus import kernel as plus_kernel
+from drrql.protocol import train
+from drrql.search import fewest_round_robin_moves
+from drrql.vetoes import is_vetoed, module_keys, wilson_lower
+
+#: One robot on a 5×5 grid: two cells right of its start is the goal.
+LINE = HoseTask(half_width=2, start=[(0, 1)], goal=(2, 1), max_segment=3.0, max_cycles=10)
+
+
+def plus(task, **fields) -> PlusLearner:
+    return PlusLearner(task, LearnerConfig(learner="drrql-plus", **fields))
+
+
+def observe(agent, positions, robot, action):
+    """Feed robot ``robot`` executing ``action`` at ``positions`` to every robot's model, as the
+    kernel does after a real move; returns the move."""
+    task, a, lay = agent.task, agent.arrays(), agent.task.layout
+    verts = task.vertices(positions)
+    code = task.encode(positions)
+    scratch = np.empty_like(verts)
+    move = task.local_move(positions, robot, action)
+    for i in range(task.n_robots):
+        row = plus_kernel.node_row(a, i, verts, code, robot, lay, task.disc_index, scratch)
+        plus_kernel.see_safe(a, i, row, verts, agent.params, lay, task.disc_index)
+        nxt = plus_kernel.TERMINAL
+        if not move.terminal:
+            new = task.vertices(move.positions)
+            turn = (robot + 1) % task.n_robots
+            nxt = plus_kernel.node_row(
+                a, i, new, task.encode(move.positions), turn, lay, task.disc_index, scratch
+            )
+            plus_kernel.see_safe(a, i, nxt, new, agent.params, lay, task.disc_index)
+        plus_kernel.observe_move(a, i, row, action, nxt, move.reward, agent.params, lay)
+    return move
+
+
+def q_of(agent, robot, positions, turn):
+    row = agent.table.row(robot, agent.task.encode(positions) * agent.task.n_robots + turn)
+    return agent.table["q"][robot, row].copy()
+
+
+def test_backups_by_hand():
+    """right, right reaches the goal: Q(s1, right) = 10; Q(s0, right) = γ_p · max_b Q(s1, b) = 9.9;
+    an action seen to fail is worth the failure reward; an unseen one stays 0."""
+    agent = plus(LINE)
+    s0, s1 = [(0, 1)], [(1, 1)]
+    observe(agent, s1, 0, RIGHT)  # the goal
+    observe(agent, s0, 0, RIGHT)
+    assert q_of(agent, 0, s1, 0)[RIGHT] == 10.0
+    assert q_of(agent, 0, s0, 0)[RIGHT] == pytest.approx(0.99 * 10.0, abs=1e-12)
+    observe(agent, s0, 0, UP)  # (0, 2): fine, worth 0 — its node knows nothing yet
+    assert q_of(agent, 0, s0, 0)[UP] == 0.0
+    observe(agent, [(0, 2)], 0, UP)  # off the grid: the UTS reward
+    assert q_of(agent, 0, [(0, 2)], 0)[UP] == -1.0
+    assert q_of(agent, 0, s0, 0)[UP] == pytest.approx(0.99 * 0.0)  # max over the safe set: 0
+    assert q_of(agent, 0, s0, 0)[DOWN] == 0.0  # never seen
+
+
+def test_two_robots_value_across_a_teammates_turn():
+    """Robot 1's value of a state before robot 2's turn is robot 2's best known action there."""
+    task = HoseTask(half_width=3, start=[(1, 0), (2, 0)], goal=(3, 0), max_segment=2.0)
+    agent = plus(task)
+    s = [(1, 0), (2, 0)]
+    observe(agent, s, 1, RIGHT)  # robot 2 reaches the goal
+    observe(agent, s, 1, UP)  # and could also go up, worth nothing known
+    observe(agent, s, 0, NONE)  # robot 1 waits: the state after is robot 2's node s
+    for robot in range(2):  # both robots' models agree
+        assert q_of(agent, robot, s, 1)[RIGHT] == 10.0
+        assert q_of(agent, robot, s, 0)[NONE] == pytest.approx(0.99 * 10.0)
+
+
+def test_prioritized_sweeping_reaches_value_iteration():
+    """Trained on a small task, then swept until the queue is empty: every value known to a robot
+    equals value iteration over that robot's learned model, and the start's value is V*."""
+    task = {"half_width": 2, "start": [(1, 0), (1, 1)], "goal": (-1, 1), "max_segment": 1.5}
+    config = RunConfig.from_overrides({"learner": "drrql-plus", "episodes": 400, **task})
+    agent = PlusLearner(config.task, config.learner)
+    agent.train(0, 400, np.random.default_rng(3))
+    a, p, lay = agent.arrays(), agent.params, config.task.layout
+    for i in range(config.task.n_robots):
+        while a.heap_size[i]:
+            plus_kernel.plan(a, i, p._replace(budget=10_000), np.random.default_rng(0), lay)
+        rows = int(a.size[i])
+        nxt, rew, safe = a.nxt[i, :rows], a.rew[i, :rows], a.safe[i, :rows]
+        q = np.zeros((rows, 5))
+        for _ in range(3000):  # value iteration over the learned model, untried entries 0
+            v = np.array([max(q[r, b] for b in range(5) if safe[r] >> b & 1) for r in range(rows)])
+            q = np.where(
+                nxt >= 0,
+                rew + p.plan_gamma * v[np.maximum(nxt, 0)],
+                np.where(nxt == plus_kernel.TERMINAL, rew, 0.0),
+            )
+        known = nxt != plus_kernel.UNKNOWN
+        np.testing.assert_allclose(a.q[i, :rows][known], q[known], atol=1e-6)
+    q_star = value_iteration(config.task, p.plan_gamma, sweeps=600)
+    start = config.task.encode(config.task.start_positions)
+    v_star = max(q_star[(start, 0, b)] for b in range(5))
+    assert q_of(agent, 0, config.task.start_positions, 0).max() == pytest.approx(v_star, abs=1e-6)
+
+
+@pytest.mark.parametrize("task", [TINY2, HoseTask(half_width=3, start=[(1, 1), (2, 2), (1, 3)], goal=(-2, 0), max_segment=2.0, max_cycles=40)], ids=["n2", "n3"])  # fmt: skip
+def test_greedy_optimum_on_small_tasks(task):
+    config = RunConfig.from_overrides({"learner": "drrql-plus", "episodes": 1000, "eval_every": 100, "eval_start": 100,
+                                       **{f: getattr(task, f) for f in ("half_width", "start", "goal", "max_segment", "max_cycles")}})  # fmt: skip
+    result = train(config, 0, progress=False)
+    best = min(
+        e.length for e in result.evaluations if e.policy == "round_robin" and e.outcome == "goal"
+    )
+    assert best == fewest_round_robin_moves(config.task).length
+
+
+def test_vetoes_at_the_first_failure_without_noise():
+    """Deterministic task: every pair that ever failed is vetoed and was never tried again."""
+    agent = plus(HoseTask(), episodes=300)
+    agent.train(0, 300, np.random.default_rng(0))
+    fails, tries = agent.vetoes.fails, agent.vetoes.tries
+    assert not agent.veto_noisy.any()
+    assert fails.sum() > 50  # it did fail, often
+    # a module's key decides its classes, so a failing pair fails on every try: one try each
+    assert fails.max() == 1 and np.all(tries[fails > 0] == 1)
+
+
+def _pairs(agent):
+    """Every (robot, module, key, action) pair a robot's own states touch, with a state where
+    the robot stands in that pair's key (its own nodes only)."""
+    task, lay = agent.task, agent.task.layout
+    out = {}
+    for robot in range(task.n_robots):
+        for row, key in enumerate(agent.table.visited_keys(robot)):
+            code, turn = divmod(int(key), task.n_robots)
+            if turn != robot:
+                continue
+            pos = task.decode(code)
+            flags = int(agent.table["flags"][robot, row])
+            keys = module_keys(
+                task.vertices(pos), robot, flags, lay, task.disc_index, agent.vetoes.base
+            )
+            for m, k in enumerate(keys):
+                for c in range(4):
+                    out.setdefault((robot, m, int(k), c), pos)
+    return out
+
+
+def _fails_when_executed(task, positions, robot, module, action) -> bool:
+    """Whether executing ``action`` violates a class that feeds ``module`` (the module's key
+    decides it, so one representative state is enough)."""
+    from drrql.vetoes import MODULE_FEEDS
+
+    return bool(task.local_move(positions, robot, action).bits & MODULE_FEEDS[module])
+
+
+NOISY = HoseTask(half_width=2, start=[(1, 0), (1, 1)], goal=(-1, 1), max_segment=1.5, slip=0.3)
+
+
+def test_noise_proof_vetoes_blamed_on_the_executed_action():
+    """Slip 0.3: blamed on the action the robot saw itself execute, no pair whose true failure
+    probability is 0 ever fails (so none is vetoed), and a pair that always fails fails on
+    every execution (its commands stop at the first; slips may still execute it)."""
+    agent = plus(NOISY, episodes=2000)
+    agent.train(0, 2000, np.random.default_rng(11))
+    assert agent.veto_noisy.all()
+    fails, tries, vetoed = agent.vetoes.fails, agent.vetoes.tries, 0
+    for (robot, m, k, c), pos in _pairs(agent).items():
+        f = fails[robot, k, c]
+        if _fails_when_executed(NOISY, pos, robot, m, c):
+            assert f == tries[robot, k, c]
+            vetoed += f > 0
+        else:
+            assert f == 0, (robot, m, k, c)
+    assert vetoed > 10
+
+
+def test_noise_proof_vetoes_blamed_on_the_command():
+    """Slip 0.3, failures blamed on the command (as D-RR-QL blames them): a safe action that
+    failed once through a slip is not vetoed by the confidence rule, while the paper's
+    first-failure rule vetoes it for good."""
+    found = {}
+    for rule in (True, False):
+        agent = plus(NOISY, episodes=2000, veto_executed=False, noise_proof_vetoes=rule)
+        agent.train(0, 2000, np.random.default_rng(11))
+        fails, tries = agent.vetoes.fails, agent.vetoes.tries
+        slipped = [
+            (robot, k, c)
+            for (robot, m, k, c), pos in _pairs(agent).items()
+            if fails[robot, k, c] == 1 and not _fails_when_executed(NOISY, pos, robot, m, c)
+        ]
+        allowed = [
+            is_vetoed(
+                fails[r, k, c], tries[r, k, c], agent.params.veto_threshold, agent.params.veto_z,
+                True,
+            )
+            for r, k, c in slipped
+        ]  # fmt: skip
+        found[rule] = (len(slipped), sum(allowed))
+    assert found[True][0] > 0 and found[True][1] == 0  # none of them vetoed
+    assert found[False][0] > 0 and found[False][1] == found[False][0]  # all of them vetoed
+
+
+@pytest.mark.parametrize("slip", [0.0, 0.1])
+def test_a_stopped_and_resumed_run_is_identical(tmp_path, slip):
+    config = RunConfig.from_overrides({"learner": "drrql-plus", "episodes": 700, "slip": slip})
+    straight = train(config, 4, progress=False)
+    path = tmp_path / "ck.npz"
+    calls = [0]
+
+    def stop_soon() -> bool:
+        calls[0] += 1
+        return calls[0] > 2
+
+    with pytest.raises(TrainingStoppedError):
+        train(
+            config, 4, progress=False, checkpoint=path, checkpoint_every=100, should_stop=stop_soon
+        )
+    resumed = train(config, 4, progress=False, checkpoint=path, checkpoint_every=100)
+    assert [vars(e) for e in resumed.evaluations] == [vars(e) for e in straight.evaluations]
+    for name, value in straight.learner.state_arrays().items():
+        np.testing.assert_array_equal(resumed.learner.state_arrays()[name], value, err_msg=name)
+
+
+def test_fields_are_validated():
+    for field, value in (
+        ("plan", "astar"),
+        ("plan_budget", -1),
+        ("plan_gamma", 1.5),
+        ("caution", 2.0),
+    ):
+        with pytest.raises(ConfigError, match=field):
+            LearnerConfig(learner="drrql-plus", **{field: value})
+
+
+def test_wilson_bound():
+    assert wilson_lower(0, 10, 1.64) == 0.0
+    assert wilson_lower(3, 3, 1.64) > 0.5 > wilson_lower(2, 2, 1.64)
+    assert wilson_lower(1, 20, 1.64) < 0.05
+    assert LEFT == 3 and DOWN == 2  # the action names used above
