@@ -233,3 +233,31 @@ def test_draw_runs(tmp_path):
     ax = draw(hose, goal=(-2, -2), half=9)
     ax.figure.savefig(tmp_path / "hose.png")
     assert (tmp_path / "hose.png").stat().st_size > 1000
+
+
+def test_hinged_knots():
+    """C0 hinges at u = k / pieces: partition of unity and linear precision hold, the curve
+    passes through the joint control points, and a hinged hose bends there freely (a two-piece
+    hose folded at its joint into a right angle has no bending energy)."""
+    from drrql.geds.spline import jointed_knots, spans_for
+
+    knots = jointed_knots(4, 3, 3)
+    n = len(knots) - 4
+    assert n == 4 * (3 + 2) + 1 == 21 and spans_for(n, 4, 3) == 3
+    us = np.linspace(0, 1, 37)
+    b0 = basis_matrix(us, knots, 3)
+    np.testing.assert_allclose(b0.sum(axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(b0 @ greville(knots, 3), us, atol=1e-12)
+    joints = basis_matrix(np.array([0.25, 0.5, 0.75]), knots, 3)
+    np.testing.assert_allclose(joints[:, [5, 10, 15]], np.eye(3), atol=1e-12)
+    with pytest.raises(ValueError, match="does not fit"):
+        HoseParams(n_ctrl=20, pieces=4)
+    p = HoseParams(n_ctrl=2 * (4 + 2) + 1, pieces=2)
+    hose = GedsHose(p)
+    xi = greville(hose.knots, 3)
+    half = p.length / 2
+    hose.x[:] = np.column_stack(
+        [np.minimum(xi * p.length, half), np.maximum(xi * p.length - half, 0.0)]
+    ).ravel()
+    e = hose.energies()
+    assert e["bending"] < 1e-12 and e["stretching"] < 1e-12

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from drrql.constants import DOWN, NONE, OK, OUTCOME_NAMES, RIGHT, UP
+from drrql.constants import DOWN, HOSE_CROSSING_BIT, NONE, OK, OUTCOME_NAMES, RIGHT, UP
 from drrql.geds.env import GedsHoseWorld, strain_threshold
 from drrql.geds.readout import CELL
 from drrql.task import HoseTask
@@ -28,8 +28,11 @@ def test_none_move_is_ok(paper_world):
 
 
 def test_threshold_mapping():
-    # L = 4: the shortest overstretched chord is sqrt(17); 0.7 of its mean strain 3.08 %
-    assert strain_threshold(HoseTask()) == pytest.approx(0.7 * (17**0.5 / 4 - 1))
+    # L = 4: the shortest overstretched chord is sqrt(17); half its mean strain 3.08 %
+    assert strain_threshold(HoseTask()) == pytest.approx(0.5 * (17**0.5 / 4 - 1))
+    # L = 2: half of sqrt(5)/2 - 1 = 11.8 % would exceed what the robots can pull (F_max / ES)
+    short = HoseTask(start=((1, 0), (2, 0)), goal=(-2, -2), max_segment=2.0)
+    assert strain_threshold(short) == pytest.approx(0.5 * 1e3 / (1e7 * np.pi * 0.05**2 / 4))
 
 
 def test_minimal_grid_overstretch_is_overstretch_on_geds():
@@ -158,7 +161,7 @@ def test_geds_versioned_module_and_old_names():
     assert aec.metadata["is_parallelizable"] is False  # episodes may end inside a cycle
     assert par.metadata["is_parallelizable"] is True
     assert aec.metadata["render_modes"] == ["human", "rgb_array"]
-    assert aec.world.params.n_ctrl == 16
+    assert aec.world.params.n_ctrl == 17  # 16 rounded to 4 hinged pieces of 2 spans
 
 
 def test_geds_box_observations_masks_and_infos():
@@ -201,3 +204,60 @@ def test_geds_rgb_array_draws_the_spline():
     second = p.render()
     assert second.shape == first.shape and not np.array_equal(first, second)
     p.close()
+
+
+def test_hinged_world_layout_and_start():
+    """Hinged by default: C0 joints at the robots, 6 spans per piece (33 control points for
+    N = 4), the start unstrained and simple; the smooth hose keeps its control points exact."""
+    w = GedsHoseWorld(HoseTask())
+    assert (w.attachment, w.params.pieces, w.params.n_ctrl) == ("hinged", 4, 33)
+    assert w.self_intersects() is False
+    assert np.abs(w.piece_strain()).max() < 1e-3
+    assert w.arrays.piece_rest == pytest.approx(np.full(4, 4 * CELL))
+    smooth = GedsHoseWorld(HoseTask(), attachment="smooth", n_control=20)
+    assert (smooth.params.pieces, smooth.params.n_ctrl) == (1, 20)
+    with pytest.raises(ValueError, match="attachment"):
+        GedsHoseWorld(HoseTask(), attachment="glued")
+    with pytest.raises(ValueError, match="flags"):
+        GedsHoseWorld(HoseTask(), flags="cells")
+
+
+def test_slack_piece_settles_on_the_pinned_elastica():
+    """Between two hinges, a slack piece carries only an axial force, so its rest shape is
+    Euler's pinned elastica. The predictor puts it there; the solve moves it by less than 1 % of
+    its length (a check of the spline hose against the analytic answer) in a few iterations."""
+    from drrql.geds.elastica import elastica_points
+
+    task = HoseTask(start=((2, 0), (4, 0)), goal=(-2, -2), check_crossing=False)
+    w = GedsHoseWorld(task)  # both pieces: chord 2 cells of rest length 4 (ratio 0.5)
+    ell = 4 * CELL
+    pts = w.hose.point_at(np.linspace(0, 0.5, 41))
+    s = np.linspace(0, 1, 41)
+    want = elastica_points(0.5, s) * ell
+    # the first piece from the source along +x, bulging to one side
+    got = pts.copy()
+    got[:, 1] *= np.sign(got[20, 1])
+    assert np.abs(got - want).max() < 0.01 * ell
+    it0 = w.arrays.counters[2]
+    outcome, _, _ = w.local_move(1, UP)
+    assert outcome == OK and w.arrays.counters[2] - it0 <= 8
+
+
+def test_spline_flags_see_the_hose_the_grid_flags_miss():
+    """Robot 2 below the slack loop of piece 1: the grid's flags (straight segments) see nothing
+    in the way up, the spline's see the loop; both see robots on neighbouring cells."""
+    task = HoseTask(start=((2, -1), (1, -2), (-2, -2)), goal=(-3, -3), half_width=6,
+                    max_segment=3.0)  # fmt: skip
+    grid = GedsHoseWorld(task)
+    spline = GedsHoseWorld(task, flags="spline")
+    for robot in range(3):
+        g, s = grid.flags(robot), spline.flags(robot)
+        assert s == spline.spline_flags(robot)
+        occupied = 0
+        for d, (dx, dy) in enumerate(((0, 1), (1, 0), (0, -1), (-1, 0))):
+            cell = task.start_vertices[robot + 1] + (dx, dy)
+            if any((cell == other).all() for other in task.start_vertices[1:]):
+                occupied |= 1 << d
+        assert g & occupied == occupied and s & occupied == occupied
+    assert (grid.flags(1), spline.flags(1)) == (0, 1 << UP)
+    assert grid.local_move(1, UP)[1] & HOSE_CROSSING_BIT  # the swept path (and an overstretch)

@@ -7,10 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from drrql import rules
 from drrql.cli import main
 from drrql.config import RunConfig
-from drrql.geds.transfer import train_episode, train_on_geds
+from drrql.geds.env import GedsHoseWorld
+from drrql.geds.step import GRID_RULES, SOLVES
+from drrql.geds.transfer import evaluate_geds, train_geds_episodes, train_on_geds
 from drrql.learners.round_robin import RoundRobinLearner
 from drrql.protocol import train
 from drrql.results import read_evaluations, write_run
@@ -31,7 +32,7 @@ def test_from_scratch(grid_run):
     r = train_on_geds(cfg, 1, episodes=4, eval_every=2)
     assert [e.episode for e in r.evaluations] == [0, 2, 4]
     assert r.vetoes_at_start == 0
-    assert r.local_moves > 0 and r.simulated_seconds == pytest.approx(r.local_moves * 1.0)
+    assert r.local_moves > 0 and 0 < r.simulated_seconds <= r.local_moves * 1.0  # none: no solve
     vetoed_now = int(vetoed_pairs(r.learner.vetoes, cfg.learner.veto_threshold).sum())
     failures = sum(count for name, count in r.outcomes.items() if name not in ("ok", "goal"))
     assert r.relearned_vetoes == vetoed_now and (failures == 0) == (vetoed_now == 0)
@@ -68,42 +69,67 @@ def test_cli_train_geds(grid_run, tmp_path, capsys):
     assert main(["train", "--init-from", str(folder), "--out", str(tmp_path / "x")]) == 2
 
 
-class GridWorld:
-    """The grid's own rules behind the GEDS world's interface (reset, verts, local_move)."""
-
-    def __init__(self, task):
-        self.task, self.sim_time = task, 0.0
-        self.verts = task.start_vertices
-
-    def reset(self):
-        self.verts[:] = self.task.start_vertices
-
-    def local_move(self, robot, action):
-        new = np.empty_like(self.verts)
-        outcome, bits = rules.local_move_into(self.verts, robot, action, self.task.layout, new)
-        self.verts[:] = new
-        return int(outcome), int(bits), float(rules.reward_of(outcome, bits, self.task.layout))
-
-
 @pytest.mark.parametrize(
     ("preset", "extra"),
-    [("paper", {}), ("authors-code", {}), ("paper", {"lam": 0.6, "slip": 0.1})],
-    ids=["paper", "authors-code", "traces-slip"],
+    [
+        ("paper", {}),
+        ("authors-code", {}),
+        ("paper", {"lam": 0.6, "slip": 0.1}),
+        ("paper", {"learner": "drrql"}),
+        ("paper", {"learner": "drrql-comm"}),
+        ("paper", {"learner": "centralized", "exploration": "epsilon"}),
+    ],
+    ids=["paper", "authors-code", "traces-slip", "drrql", "drrql-comm", "centralized"],
 )
 def test_geds_training_loop_over_the_grid_rules_equals_the_compiled_loop(preset, extra):
-    """The Python-driven GEDS loop mirrors the compiled grid loop: over the grid's own rules it
-    leaves every array exactly as the kernel does (same draws, same updates, same vetoes)."""
+    """The compiled GEDS loop mirrors the grid kernel: run with the grid's own rules inside the
+    GEDS step (physics GRID_RULES), it leaves every array exactly as the kernel does (same draws,
+    same updates, same vetoes, same model), and its greedy evaluation agrees."""
     task = {"start": [(1, 0), (2, 0), (3, 0)], "goal": (-2, 1), "half_width": 4, "max_segment": 2.0}
     config = RunConfig.from_overrides({**task, "episodes": 300, **extra}, preset=preset)
     compiled = RoundRobinLearner(config.task, config.learner)
     compiled.train(0, 300, np.random.default_rng(7))
     mirrored = RoundRobinLearner(config.task, config.learner)
-    rng, world, outcomes = np.random.default_rng(7), GridWorld(config.task), {}
-    for episode in range(300):
-        mirrored.table.reserve(config.task.max_cycles * config.task.n_robots + 2)
-        train_episode(mirrored, world, episode, rng, outcomes)
-    assert compiled.local_moves == mirrored.local_moves > 1000
+    world = GedsHoseWorld(config.task, n_control=9).with_physics(GRID_RULES)
+    train_geds_episodes(mirrored, world, 0, 300, np.random.default_rng(7))
+    assert compiled.local_moves == mirrored.local_moves == world.moves > 500
+    assert world.arrays.counters[SOLVES] == 0  # the hose was never solved
     got, want = mirrored.state_arrays(), compiled.state_arrays()
     assert got.keys() == want.keys()
     for name in want:
         np.testing.assert_array_equal(got[name], want[name], err_msg=name)
+    for seed in range(3):
+        grid = compiled.evaluate_round_robin(40, np.random.default_rng(seed))
+        geds = evaluate_geds(mirrored, world, 40, np.random.default_rng(seed))
+        assert grid == pytest.approx(geds)
+
+
+def test_geds_run_from_scratch_equals_the_grid_run_under_authors_code():
+    """Under the authors-code preset (no crossing check) every move's verdict on the hinged GEDS
+    hose is the grid's, so learning on GEDS from scratch is the grid run itself, array for array,
+    on the same random draws (docs/geds_report.md)."""
+    config = RunConfig.from_overrides({"episodes": 300}, preset="authors-code")
+    grid = RoundRobinLearner(config.task, config.learner)
+    grid.train(0, 300, np.random.default_rng(5))
+    geds = RoundRobinLearner(config.task, config.learner)
+    world = GedsHoseWorld(config.task)
+    train_geds_episodes(geds, world, 0, 300, np.random.default_rng(5))
+    assert world.arrays.counters[SOLVES] > 1000  # the hose was solved at every moving move
+    got, want = geds.state_arrays(), grid.state_arrays()
+    for name in want:
+        np.testing.assert_array_equal(got[name], want[name], err_msg=name)
+
+
+def test_transfer_experiment_writes_first_goals(tmp_path):
+    from drrql.geds.experiment import run
+
+    data = run(tmp_path, seeds=1, episodes=4, grid_episodes=60, eval_every=2, workers=1,
+               scratch_episodes=6, scratch_eval_every=3)  # fmt: skip
+    saved = json.loads((tmp_path / "transfer.json").read_text())
+    assert saved["first_greedy_goal"].keys() == {"transfer", "scratch", "grid"}
+    assert len(saved["first_greedy_goal"]["transfer"]) == 1
+    assert saved["grid_learner"] == "drrql-msav" and saved["preset"] == "authors-code"
+    (scratch,) = data["scratch"]
+    assert [e["episode"] for e in scratch["evaluations"]] == [0, 3, 6]
+    assert scratch["equal_wall_seconds"] > 0 and "at_equal_wall_time" in scratch
+    assert (tmp_path / "transfer.md").read_text().startswith("# Transfer")

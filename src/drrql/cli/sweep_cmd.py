@@ -250,14 +250,18 @@ def add_transfer_command(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "transfer",
         help="the transfer experiment: GEDS hose from scratch vs from grid-trained tables",
-        description="For each seed: a grid run (authors-code preset), then the same GEDS budget\n"
-        "from scratch and from that run's tables and vetoes; writes transfer.json and transfer.md.",
+        description="For each seed: a grid run of the grid learner (authors-code preset), then GEDS\n"
+        "runs from that run's tables and vetoes (the transfer budget) and from scratch (longer,\n"
+        "also read at equal wall time); writes transfer.json and transfer.md.",
         formatter_class=FORMATTER,
     )
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--seeds", type=positive_int, default=3, help="seeds 0 … K−1 (default 3)")
     p.add_argument(
-        "--episodes", type=positive_int, default=150, help="GEDS episodes per run (default 150)"
+        "--episodes",
+        type=positive_int,
+        default=150,
+        help="GEDS episodes per transfer run (default 150)",
     )
     p.add_argument(
         "--grid-episodes", type=positive_int, default=6000, help="grid episodes (default 6000)"
@@ -266,6 +270,33 @@ def add_transfer_command(subparsers: Any) -> None:
         "--eval-every", type=positive_int, default=15, help="GEDS evaluation spacing (default 15)"
     )
     p.add_argument("--workers", type=positive_int, default=2, help="parallel GEDS runs (default 2)")
+    from ..config import PRESETS
+    from ..geds.experiment import GEDS_LEARNERS
+
+    p.add_argument(
+        "--grid-learner",
+        choices=GEDS_LEARNERS,
+        default="drrql-msav",
+        help="learner of the grid runs and the GEDS runs (default drrql-msav)",
+    )
+    p.add_argument(
+        "--grid-preset",
+        choices=sorted(PRESETS),
+        default="authors-code",
+        help="(default authors-code)",
+    )
+    p.add_argument(
+        "--scratch-episodes",
+        type=positive_int,
+        default=10_000,
+        help="GEDS episodes from scratch (default 10000)",
+    )
+    p.add_argument(
+        "--scratch-eval-every",
+        type=positive_int,
+        default=100,
+        help="evaluation spacing from scratch (default 100)",
+    )
     p.set_defaults(func=cmd_transfer)
 
 
@@ -275,7 +306,9 @@ def cmd_transfer(args: argparse.Namespace) -> int:
     from ..geds.experiment import markdown, run
 
     data = run(
-        Path(args.out), args.seeds, args.episodes, args.grid_episodes, args.eval_every, args.workers
-    )
+        Path(args.out), args.seeds, args.episodes, args.grid_episodes, args.eval_every,
+        args.workers, grid_learner=args.grid_learner, grid_preset=args.grid_preset,
+        scratch_episodes=args.scratch_episodes, scratch_eval_every=args.scratch_eval_every,
+    )  # fmt: skip
     print(markdown(data))
     return 0

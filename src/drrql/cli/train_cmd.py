@@ -86,7 +86,7 @@ def add_train_command(subparsers: Any) -> None:
         "--task",
         choices=("grid", "geds"),
         default="grid",
-        help="grid (line-segment hose, default) or geds (the GEDS spline hose, Python-driven)",
+        help="grid (line-segment hose, default) or geds (the GEDS spline hose, compiled loop)",
     )
     p.add_argument(
         "--init-from",

@@ -4,8 +4,10 @@ The same agents, action space, observation options (``"dict"``, ``"box"``, ``"ma
 action masks, infos, truncation, rendering modes and conversion rules as the grid's
 :mod:`drrql.envs.hose_v0` (read its docstring); only the move differs: a round-robin turn is
 :meth:`drrql.geds.env.GedsHoseWorld.local_move` and a joint step
-:meth:`~drrql.geds.env.GedsHoseWorld.move` (docs/spec.md §4.6). Observations, obstacle flags and
-action masks are those of the commanded cells (the grid kernel's, as in the world's docstring).
+:meth:`~drrql.geds.env.GedsHoseWorld.move` (docs/spec.md §4.6), the compiled GEDS step. Observations
+are those of the commanded cells; the obstacle flags in them (and the action masks) are the grid
+kernel's flags of the cells (``flags="grid"``, default) or read off the spline (``flags="spline"``:
+what the robot's move would hit, :func:`drrql.geds.step.spline_flags`).
 
 * ``metadata["is_parallelizable"]`` is False for the AEC env, for the grid's reason: a violation
   may end an episode inside a cycle; :func:`parallel_env` is the native parallel version.
@@ -14,8 +16,10 @@ action masks are those of the commanded cells (the grid kernel's, as in the worl
   last move and its outcome; ``"human"`` shows that frame in a matplotlib window when a display
   is available (as on the grid).
 
-Arguments: any :class:`drrql.HoseTask` field or ``task=``, ``render_mode``, ``observation``, and
-``n_control`` (the spline's control points, default 32).
+Arguments: any :class:`drrql.HoseTask` field or ``task=``, ``render_mode``, ``observation``,
+``n_control`` (the spline's control points, default the world's: 6 spans per hinged piece, 33 for
+N = 4; other counts are rounded to the nearest the hinges allow), ``flags`` (``"grid"`` or
+``"spline"``) and ``attachment`` (``"hinged"`` or ``"smooth"``).
 
 The old names ``drrql.geds.env.geds_env`` / ``geds_parallel_env`` / ``GedsAECEnv`` /
 ``GedsParallelEnv`` still import (they are these).
@@ -65,13 +69,17 @@ class GedsAECEnv(HoseAECEnv):
         self,
         *,
         task: HoseTask | None = None,
-        n_control: int = 32,
+        n_control: int | None = None,
         render_mode: str | None = None,
         observation: str = "dict",
+        flags: str = "grid",
+        attachment: str = "hinged",
         **task_fields: Any,
     ) -> None:
         super().__init__(task=task, render_mode=render_mode, observation=observation, **task_fields)
-        self.world = GedsHoseWorld(self.task, n_control=n_control)
+        self.world = GedsHoseWorld(
+            self.task, n_control=n_control, flags=flags, attachment=attachment
+        )
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> None:
         """Back to the start cells and the start equilibrium of the hose."""
@@ -82,6 +90,9 @@ class GedsAECEnv(HoseAECEnv):
         outcome, bits, _ = self.world.local_move(robot, action)
         self._verts = self.world.verts.copy()
         return int(outcome), int(bits)
+
+    def _flag_bits(self, robot: int) -> int:
+        return self.world.flags(robot)
 
     def _frame(self) -> np.ndarray:
         return _geds_frame(self.world, self._caption, self._last_bits)
@@ -97,13 +108,17 @@ class GedsParallelEnv(HoseParallelEnv):
         self,
         *,
         task: HoseTask | None = None,
-        n_control: int = 32,
+        n_control: int | None = None,
         render_mode: str | None = None,
         observation: str = "dict",
+        flags: str = "grid",
+        attachment: str = "hinged",
         **task_fields: Any,
     ) -> None:
         super().__init__(task=task, render_mode=render_mode, observation=observation, **task_fields)
-        self.world = GedsHoseWorld(self.task, n_control=n_control)
+        self.world = GedsHoseWorld(
+            self.task, n_control=n_control, flags=flags, attachment=attachment
+        )
 
     def reset(
         self, seed: int | None = None, options: dict | None = None
@@ -117,6 +132,9 @@ class GedsParallelEnv(HoseParallelEnv):
         self._verts = self.world.verts.copy()
         return int(outcome), int(bits)
 
+    def _flag_bits(self, robot: int) -> int:
+        return self.world.flags(robot)
+
     def _frame(self) -> np.ndarray:
         return _geds_frame(self.world, self._caption, self._last_bits)
 
@@ -127,13 +145,13 @@ raw_env = GedsAECEnv
 
 def env(**kwargs: Any) -> GedsAECEnv:
     """The GEDS round-robin environment; any HoseTask field, or ``task=``, plus ``n_control``,
-    ``render_mode`` and ``observation``."""
+    ``render_mode``, ``observation``, ``flags`` and ``attachment``."""
     return GedsAECEnv(**kwargs)
 
 
 def parallel_env(**kwargs: Any) -> GedsParallelEnv:
     """The GEDS joint-move environment; any HoseTask field, or ``task=``, plus ``n_control``,
-    ``render_mode`` and ``observation``."""
+    ``render_mode``, ``observation``, ``flags`` and ``attachment``."""
     return GedsParallelEnv(**kwargs)
 
 

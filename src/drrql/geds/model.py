@@ -69,6 +69,10 @@ class HoseParams:
     """Gauss–Legendre points per knot span (5 … 10)."""
     n_clamped: int = 1
     """Control points held at the source: 1 pins the end, 2 also clamps its tangent."""
+    pieces: int = 1
+    """Equal pieces joined by C0 hinges at u = k / pieces (:func:`spline.jointed_knots`): the
+    tangent may turn there, as where a robot's swivel clamp holds the hose. 1: one smooth (C²)
+    curve. With pieces > 1, ``n_ctrl`` must be pieces · (spans per piece + degree − 1) + 1."""
     robot_k: float = 2.0e4
     """Robot spring stiffness k in N/m."""
     robot_c: float = 2.0e3
@@ -89,6 +93,22 @@ class HoseParams:
             raise ValueError(f"n_ctrl must be >= degree + 1, got {self.n_ctrl}")
         if self.n_clamped not in (0, 1, 2):
             raise ValueError(f"n_clamped must be 0, 1 or 2, got {self.n_clamped}")
+        if self.pieces < 1:
+            raise ValueError(f"pieces must be >= 1, got {self.pieces}")
+        spline.spans_for(self.n_ctrl, self.pieces, self.degree)  # raises if n_ctrl does not fit
+
+    @property
+    def knots(self) -> np.ndarray:
+        """The knot vector: clamped uniform, with C0 hinges between ``pieces`` equal pieces."""
+        if self.pieces == 1:
+            return spline.clamped_knots(self.n_ctrl, self.degree)
+        m = spline.spans_for(self.n_ctrl, self.pieces, self.degree)
+        return spline.jointed_knots(self.pieces, m, self.degree)
+
+    @property
+    def span_length(self) -> float:
+        """Rest length of one knot span (m)."""
+        return self.length / (len(np.unique(self.knots)) - 1)
 
     @property
     def axial_stiffness(self) -> float:
@@ -131,7 +151,7 @@ class GedsHose:
         rest: np.ndarray | None = None,
     ) -> None:
         self.params = p = params or HoseParams()
-        self.knots = spline.clamped_knots(p.n_ctrl, p.degree)
+        self.knots = p.knots
         self._sampling_basis: dict[tuple[int, int], np.ndarray] = {}  # see points()
         self.quad = spline.gauss_tables(self.knots, p.degree, p.n_gauss)
         d = np.asarray(direction, dtype=np.float64)
@@ -325,7 +345,7 @@ class GedsHose:
         """
         q = self.quad
         if max_step is None:
-            max_step = 0.25 * self.params.length / (self.params.n_ctrl - self.params.degree)
+            max_step = 0.25 * self.params.span_length
         it, g = kernels.static_solve(
             self.x, q.first, q.b1, q.b2, self.ws, self.a0, self.k0, self.ES, self.EI, self.f_ext,
             self.fixed, self.att_first, self.att_b0, self.targets, self.robot_k, self.robot_fmax,

@@ -1,8 +1,9 @@
-"""Reading the grid's constraint classes off a GEDS spline, and pictures of the spline hose.
+"""Read-outs of a :class:`~drrql.geds.model.GedsHose` on its own, and its picture.
 
-Building blocks for the GEDS environment (not yet written): ``overstretched`` (strain over a
-threshold), ``self_intersects`` (the sampled centreline is not simple) and ``draw`` (matplotlib,
-imported inside). Collision and bounds are on the robots' cells, exactly as on the grid.
+``overstretched`` (peak strain over a threshold), ``self_intersects`` (the sampled centreline
+is not simple) and ``path_crosses_hose`` (a straight path over the centreline) — the last two over
+the compiled tests of :mod:`drrql.geds.step`, which the world uses per piece — and ``draw``
+(matplotlib, imported inside).
 """
 
 from __future__ import annotations
@@ -25,43 +26,32 @@ def overstretched(hose: GedsHose, max_strain: float = 0.01) -> bool:
     return bool(hose.stretch().max() > max_strain)
 
 
-def _segments_cross(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Boolean (m, k) matrix: does segment p[i]→p[i+1] properly cross q[j]→q[j+1]?"""
-    a, b = p[:-1, None, :], p[1:, None, :]
-    c, d = q[None, :-1, :], q[None, 1:, :]
-
-    def orient(u, v, w):
-        return (v[..., 0] - u[..., 0]) * (w[..., 1] - u[..., 1]) - (v[..., 1] - u[..., 1]) * (
-            w[..., 0] - u[..., 0]
-        )
-
-    o1, o2 = orient(a, b, c), orient(a, b, d)
-    o3, o4 = orient(c, d, a), orient(c, d, b)
-    return (o1 * o2 < 0) & (o3 * o4 < 0)
-
-
 def self_intersects(hose: GedsHose, n_samples: int = 400) -> bool:
-    """Whether the centreline sampled at ``n_samples`` parameters crosses itself."""
-    pts = hose.points(n_samples)
-    hit = _segments_cross(pts, pts)
-    m = hit.shape[0]
-    idx = np.arange(m)
-    near = np.abs(idx[:, None] - idx[None, :]) <= 1  # neighbours share an end
-    return bool(np.any(hit & ~near))
+    """Whether the centreline sampled at ``n_samples`` parameters crosses itself
+    (:func:`drrql.geds.step.curve_self_intersects`)."""
+    from .step import curve_self_intersects
+
+    return bool(curve_self_intersects(hose.points(n_samples)))
 
 
 def path_crosses_hose(hose: GedsHose, a, b, exclude_u: float | None = None,
                       margin_u: float = 0.05, n_samples: int = 400) -> bool:  # fmt: skip
     """Whether the straight path a → b (a robot's move, m) crosses the centreline, ignoring the
-    part of the curve within ``margin_u`` of the robot's own attachment parameter ``exclude_u``."""
-    us = np.linspace(0.0, 1.0, n_samples)
+    part of the curve within ``margin_u`` of the robot's own attachment parameter ``exclude_u``
+    (:func:`drrql.geds.step.path_crosses_curve` over one-sample pieces)."""
+    from .step import path_crosses_curve
+
     pts = hose.points(n_samples)
-    path = np.array([a, b], dtype=np.float64)
-    hit = _segments_cross(pts, path)[:, 0]
+    mid = 0.5 * (np.linspace(0.0, 1.0, n_samples)[:-1] + np.linspace(0.0, 1.0, n_samples)[1:])
+    keep = np.ones(n_samples - 1, dtype=bool)
     if exclude_u is not None:
-        mid = 0.5 * (us[:-1] + us[1:])
-        hit &= np.abs(mid - exclude_u) > margin_u
-    return bool(hit.any())
+        keep = np.abs(mid - exclude_u) > margin_u
+    for run in np.split(np.arange(n_samples - 1), np.flatnonzero(np.diff(keep.astype(int))) + 1):
+        if keep[run[0]] and path_crosses_curve(
+            pts[run[0] : run[-1] + 2], 1, a[0], a[1], b[0], b[1], -1, -1
+        ):
+            return True
+    return False
 
 
 def draw(hose: GedsHose, ax=None, goal=None, half: int | None = None, cell: float = CELL):

@@ -28,6 +28,42 @@ def clamped_knots(n_ctrl: int, degree: int) -> np.ndarray:
     return np.concatenate([np.zeros(degree), inner, np.ones(degree)])
 
 
+def jointed_knots(pieces: int, spans_per_piece: int, degree: int) -> np.ndarray:
+    """A clamped knot vector of ``pieces`` equal pieces joined by C0 *hinges*.
+
+    Every piece has ``spans_per_piece`` equal spans; the joints u = k / pieces (k = 1 … pieces − 1)
+    are knots of multiplicity ``degree``, so the curve interpolates the control point there and
+    its tangent may turn abruptly (the pieces share only that point). ``pieces = 1`` is
+    :func:`clamped_knots`. Control points: pieces · (spans_per_piece + degree − 1) + 1.
+    """
+    if pieces < 1 or spans_per_piece < 1:
+        raise ValueError(
+            f"pieces and spans_per_piece must be >= 1, got {pieces}, {spans_per_piece}"
+        )
+    inner = np.linspace(0.0, 1.0, pieces * spans_per_piece + 1)[1:-1]
+    joints = np.arange(1, pieces) * spans_per_piece - 1  # positions of u = k / pieces in inner
+    reps = np.ones(len(inner), dtype=np.int64)
+    reps[joints] = degree
+    inner = np.repeat(inner, reps)
+    inner[np.repeat(reps > 1, reps)] = np.repeat(np.arange(1, pieces) / pieces, degree)
+    return np.concatenate([np.zeros(degree + 1), inner, np.ones(degree + 1)])
+
+
+def spans_for(n_ctrl: int, pieces: int, degree: int) -> int:
+    """Spans per piece of a hinged curve of ``n_ctrl`` control points (ValueError if none fits)."""
+    m, rest = divmod(n_ctrl - 1, pieces)
+    m -= degree - 1
+    if pieces == 1:
+        return n_ctrl - degree
+    if rest or m < 1:
+        lo = pieces * degree + 1
+        raise ValueError(
+            f"n_ctrl: {n_ctrl} does not fit {pieces} hinged pieces of degree {degree}; "
+            f"allowed: {lo}, {lo + pieces}, {lo + 2 * pieces}, … (pieces · (spans + {degree - 1}) + 1)"
+        )
+    return m
+
+
 def greville(knots: np.ndarray, degree: int) -> np.ndarray:
     """Greville abscissae ξ_i = (t_{i+1} + … + t_{i+p}) / p, one per control point."""
     n = len(knots) - degree - 1
