@@ -283,16 +283,24 @@ def untried_value(a, i, row, b, p, lay) -> float:
 @njit(cache=True)
 def node_values(a, i, row, p, p_slip, lay):
     """(V^e, V^x) of robot i's row (see the module docstring). In the slip term, an executed
-    action never seen at the node counts 0 for Q^e and, for Q^x, as much as the best choice
+    action never seen at the node counts, for Q^e, the violation reward when the mover's vetoes
+    forbid it (they say it fails) and 0 otherwise, and for Q^x as much as the best choice
     (exploring does not fear what it has not seen yet)."""
     mask = a.safe[i, row]
     best_e, best_x = -np.inf, -np.inf
     sum_e, sum_x, unseen = 0.0, 0.0, 0
     for b in range(N_ACTIONS):
         known = a.nxt[i, row, b] != UNKNOWN
-        e = a.q[i, row, b] if known else 0.0
+        if known:
+            e = a.q[i, row, b]
+        elif mask >> b & 1:
+            e = 0.0
+        else:
+            e = lay.violation_reward
+        # a slip may execute what was never seen here: the greedy value assumes the worst
+        slip_e = e if known else lay.violation_reward
         x = a.qx[i, row, b] if known else untried_value(a, i, row, b, p, lay)
-        sum_e += e
+        sum_e += slip_e
         if known:
             sum_x += x
         else:
