@@ -1,4 +1,4 @@
-"""The limit under noise (docs/spec.md §6): the highest probability that any policy reaches the goal
+"""The limit under noise (docs/spec.md §3.11): the highest probability that any policy reaches the goal
 within the evaluation cap under the slip model, computed exactly by finite-horizon value iteration.
 
 :mod:`drrql.search` gives the limit without noise (fewest moves); this module gives it with the
@@ -670,7 +670,7 @@ def success_limit(
     dense: bool | None = None,
 ) -> LimitResult:
     """The highest probability that any policy reaches the goal within ``eval_cycles`` under the
-    task's slip noise (docs/spec.md §1), by exact finite-horizon value iteration (docs/spec.md §6).
+    task's slip noise (docs/spec.md §1), by exact finite-horizon value iteration (docs/spec.md §3.11).
 
     ``mode``: "round_robin" (the C-RR-SG: robot t mod N moves at local step t, H = eval_cycles · N
     local moves, as the learners are evaluated) or "joint" (all robots move at once and slip

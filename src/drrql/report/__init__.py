@@ -20,11 +20,12 @@ Sections:
 4. **Environment** — package versions, git revisions, machines, the total wall time (sum over
    runs) and where it goes per group, the peak memory over runs, and the search times.
 
-The optimum (docs/spec.md §3.8) comes from :mod:`drrql.search` (breadth-first search), one search per
-distinct task, built from a manifest's config. The round-robin search takes seconds on the
-paper's task; the joint search (5^N joint actions per node) takes minutes, so ``search="auto"``
-runs it only for tasks where a composed or joint greedy policy reached the goal (the only case
-with a length to compare). Results are cached in ``DIR/optimum.json`` (keyed by the task's
+The optimum (docs/spec.md §3.8) comes from :mod:`drrql.search` (A* with the tip-distance
+heuristic: the same lengths as breadth-first search), one search per distinct task, built from a
+manifest's config; it takes milliseconds on the paper's task, but proving an unreachable goal
+unreachable explores every reachable node (minutes for joint moves), so ``search="auto"`` runs
+the joint search only for tasks where a composed or joint greedy policy reached the goal (the only
+case with a length to compare). Results are cached in ``DIR/optimum.json`` (keyed by the task's
 fields), so a second report costs nothing.
 """
 
@@ -83,7 +84,7 @@ def render_report(
         "Best greedy length: the shortest greedy evaluation episode that reached the goal — local "
         "moves / round-robin cycles for the round-robin policy, joint steps for the composed "
         "and joint policies — beside the fewest that reach the goal under the same rules "
-        "(breadth-first search, `drrql.search`).",
+        "(A* search, `drrql.search`).",
         "",
     ]
     lines += table(GROUP_HEADER, group_rows(results, optima))

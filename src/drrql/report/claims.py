@@ -195,7 +195,7 @@ def claims_rows(results: Results, optima: dict[str, dict[str, Any]]) -> list[lis
         texts.append(where + ", ".join(parts))
     rows.append(
         [
-            "Fewest moves to the goal under the same rules (breadth-first search)",
+            "Fewest moves to the goal under the same rules (A* search)",
             "known by search",
             "; ".join(texts) if texts else "not computed",
         ]
