@@ -13,7 +13,8 @@ An experiment file (shipped ones live in ``drrql/experiments/*.toml``)::
     learner = "drrql-msav"
     label = "drrql-msav"               # optional, defaults to the learner
     presets = ["paper"]                # optional, overrides the top-level list
-    [case.overrides]                   # optional fields of this case
+    layout = "six-robots"              # optional: a shipped task (drrql.layouts)
+    [case.overrides]                   # optional fields of this case (over the layout's)
     exploration = "softmax"
 
 Every (case, preset, n_e, seed) is one run, identified by ``<label>__<preset>__ne<n_e>__s<seed>``.
@@ -62,11 +63,12 @@ from .errors import (
     SweepInterruptedError,
     TrainingStoppedError,
 )
+from .layouts import layout_fields
 from .learners.registry import learner_names
 from .task import task_fields
 
 TOP_KEYS = {"name", "description", "seeds", "episodes", "presets", "overrides", "case"}
-CASE_KEYS = {"learner", "label", "presets", "episodes", "overrides"}
+CASE_KEYS = {"learner", "label", "presets", "episodes", "overrides", "layout"}
 #: Default checkpoint spacing: every max(5000, n_e / 20) episodes (at most ~20 saves per run).
 DEFAULT_CHECKPOINT_EVERY: int | None = None
 #: Names and labels: a letter or digit, then letters, digits, ``.``, ``_``, ``+``, ``-``.
@@ -291,7 +293,15 @@ def parse_experiment(data: dict[str, Any]) -> Experiment:
             )
         labels.add(label)
         own = _overrides(case.get("overrides", {}), where)
-        overrides = {**common, **own}
+        shipped: dict[str, Any] = {}
+        if "layout" in case:  # a shipped task's fields, under the case's own overrides
+            if not isinstance(case["layout"], str):
+                raise ConfigError(f"{where}.layout", f"{case['layout']!r} is not a layout name")
+            try:
+                shipped = layout_fields(case["layout"])
+            except ConfigError as err:
+                raise ConfigError(f"{where}.layout", str(err).split(": ", 1)[1]) from None
+        overrides = {**common, **shipped, **own}
         case_presets = (
             _presets(case["presets"], f"{where}.presets") if "presets" in case else presets
         )

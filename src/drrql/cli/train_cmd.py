@@ -29,13 +29,16 @@ drrql.config.LearnerConfig and drrql.HoseTask for every field and its default.
 
 
 def run_config_from_args(args: argparse.Namespace):
-    """The RunConfig of --config, --preset, --learner, --episodes and FIELD=VALUE overrides."""
+    """The RunConfig of --layout, --config, --preset, --learner, --episodes and FIELD=VALUE
+    overrides (later ones win)."""
     from ..config import RunConfig, read_toml_overrides
+    from ..layouts import layout_fields
 
-    flat: dict[str, Any] = {}
+    flat: dict[str, Any] = layout_fields(args.layout) if args.layout else {}
     preset = None
     if args.config:
-        flat, preset = read_toml_overrides(args.config)
+        fields, preset = read_toml_overrides(args.config)
+        flat.update(fields)
     preset = args.preset or preset or "paper"
     flat.update(parse_overrides(args.overrides))
     if args.learner is not None:
@@ -48,6 +51,7 @@ def run_config_from_args(args: argparse.Namespace):
 def add_train_command(subparsers: Any) -> None:
     """``drrql train``: one learner, one seed, results on disk."""
     from ..config import PRESETS
+    from ..layouts import layout_names
     from ..learners import registry
 
     p = subparsers.add_parser(
@@ -69,6 +73,11 @@ def add_train_command(subparsers: Any) -> None:
     )
     p.add_argument(
         "--preset", choices=sorted(PRESETS), help="named settings bundle (default paper)"
+    )
+    p.add_argument(
+        "--layout",
+        metavar="NAME",
+        help="start from a shipped task: " + ", ".join(layout_names()),
     )
     p.add_argument(
         "--config", metavar="FILE.toml", type=path_text, help="read fields from a TOML file first"

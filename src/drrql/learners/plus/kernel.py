@@ -39,7 +39,8 @@ its predecessors with priority γ_p |ΔV|; between its turns each robot sweeps t
 highest-priority nodes (prioritized sweeping, Moore & Atkeson 1993) or replays ``budget`` random
 entries (Dyna-Q, Sutton 1990). When a tip cell is first seen, the nodes whose untried tip move
 aimed at it lose their bonus and their predecessors are queued; when the goal is first seen,
-every robot sweeps its whole table until Q^x settles.
+every known entry's Q^x starts at its admissible bound (optimistic initial values) and the sweeps
+lower it to what the model allows.
 
 **Acting** (``DIRECTED``): at its own node, the argmax over A^e of Q^e + Q^x before a goal was
 seen and of Q^x after, ties at random. The greedy policy (evaluations) is the argmax over A^e of
@@ -81,8 +82,6 @@ PLAN_NONE, PLAN_DYNA, PLAN_PRIORITIZED = 0, 1, 2
 UNKNOWN = -1  # an entry never seen executed
 TERMINAL = -2  # an entry that ended the episode
 ALL_ACTIONS = (1 << N_ACTIONS) - 1
-#: Sweeps of the whole table when the goal is first seen (each contracts the error by γ_p).
-GOAL_SWEEPS = 400
 
 
 class PlusParams(NamedTuple):
@@ -375,22 +374,28 @@ def plan(a, i, p, rng, lay):
 
 
 @njit(cache=True)
-def settle(a, i, p, lay):
-    """Sweep robot i's whole table until no value moves by more than the threshold (at most
-    GOAL_SWEEPS times; the queue is emptied, as every row is fresh afterwards)."""
-    p_slip = slip_estimate(a, i)
-    for _ in range(GOAL_SWEEPS):
-        moved = 0.0
-        for row in range(a.size[i] - 1, -1, -1):
-            for b in range(N_ACTIONS):
-                if a.nxt[i, row, b] != UNKNOWN:
-                    before = a.qx[i, row, b] + a.q[i, row, b]
-                    backup(a, i, row, b, p, p_slip, lay)
-                    moved = max(moved, abs(a.qx[i, row, b] + a.q[i, row, b] - before))
-        if moved <= p.threshold:
-            break
-    while a.heap_size[i] > 0:
-        heap_pop(a, i)
+def optimistic_start(a, i, p, lay):
+    """When robot i first sees the goal, every known entry's Q^x becomes its admissible bound —
+    r, plus R_goal · γ_p^h of the node it leads to (h as for an untried move from there) — and
+    the rows whose entries reach the goal are queued: the sweeps then lower the bounds to what
+    the model allows, where it matters first (optimistic initial values)."""
+    n = lay.n_robots
+    goal = a.goal_cell[i]
+    for row in range(a.size[i]):
+        for b in range(N_ACTIONS):
+            nxt = a.nxt[i, row, b]
+            if nxt == UNKNOWN:
+                continue
+            r = a.rew[i, row, b]
+            if nxt == TERMINAL:
+                a.qx[i, row, b] = r
+                if r > 0.0:
+                    push_predecessors(a, i, row, lay.goal_reward, p)
+                continue
+            d = goal_distance(a.tip[i, nxt], goal, lay)
+            turn = a.turn[i, nxt]
+            h = (n - 1 - turn) % n + 1 + (d - 1) * n
+            a.qx[i, row, b] = r + lay.goal_reward * p.plan_gamma**h
 
 
 # --------------------------------------------------------------------------- observing
@@ -595,7 +600,7 @@ def train_episode(lay, disc_index, start, p, episode, rng, a, buffers):
             observe_move(a, i, rows[i], executed, nxt_row, reward, p, lay)
             if goal_cell >= 0 and a.goal_cell[i] < 0:  # the goal, seen for the first time
                 a.goal_cell[i] = goal_cell
-                settle(a, i, p, lay)
+                optimistic_start(a, i, p, lay)
         if outcome != OK:
             if outcome == GOAL:
                 a.counters[TRAIN_GOALS] += 1
