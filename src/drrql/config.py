@@ -112,6 +112,9 @@ class LearnerConfig:
     noise_proof_vetoes: bool = True
     """drrql-plus, failures blamed on the command: the confidence veto rule (first failure until
     noise is seen, then a Wilson bound) instead of the threshold rule."""
+    optimism_after_goal: bool = True
+    """drrql-plus: once a goal was seen, act on the optimistic value bounded by the goal's
+    distance (false: on the greedy value, leaving exploration to the slips)."""
     veto_executed: bool = True
     """drrql-plus: a failure is blamed on the action the robot saw itself execute (its
     displacement), not the one it commanded; the rules being deterministic given the executed
@@ -187,7 +190,7 @@ class LearnerConfig:
                 )
         for name in (
             "watkins", "optimistic", "update_on_failure", "goal_bootstrap", "directed",
-            "noise_proof_vetoes", "veto_executed",
+            "noise_proof_vetoes", "veto_executed", "optimism_after_goal",
         ):  # fmt: skip
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(

@@ -96,6 +96,7 @@ class PlusParams(NamedTuple):
     threshold: float  # smallest priority that is queued
     optimism: float  # U: an untried move that aims at no new tip cell
     caution: float  # the factor on a sweeping bonus whose move no veto pair has proven safe
+    optimism_after_goal: bool  # after the goal: act on the bounded optimistic value (else on Q^e)
     exploration: int
     temp0: float
     temp_min: float
@@ -502,10 +503,13 @@ def see_tip(a, i, verts, lay, p):
 
 @njit(cache=True, inline="always")
 def _directed_value(a, i, row, b, p, lay) -> float:
+    e = a.q[i, row, b] if a.nxt[i, row, b] != UNKNOWN else 0.0
+    if a.goal_cell[i] >= 0 and not p.optimism_after_goal:
+        return e  # exploiting: the greedy value (slips explore on their own)
     x = a.qx[i, row, b] if a.nxt[i, row, b] != UNKNOWN else untried_value(a, i, row, b, p, lay)
     if a.goal_cell[i] >= 0:
         return x  # the optimistic task value
-    return (a.q[i, row, b] if a.nxt[i, row, b] != UNKNOWN else 0.0) + x
+    return e + x
 
 
 @njit(cache=True)

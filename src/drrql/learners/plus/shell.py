@@ -57,6 +57,7 @@ def make_plus_params(task: Any, cfg: Any) -> PlusParams:
         threshold=cfg.plan_threshold,
         optimism=cfg.optimism,
         caution=cfg.caution,
+        optimism_after_goal=cfg.optimism_after_goal,
         exploration=exploration,
         temp0=temp0,
         temp_min=temp_min,
