@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from . import __version__
-from .atomic import fsync_dir, temp_sibling, write_file
+from .atomic import atomic_path, atomic_write, fsync_dir, temp_sibling, write_file
 from .learners import registry
 from .npzio import save_npz
 
@@ -57,8 +57,8 @@ TIMING_KEYS = (
 MANIFEST_VERSION = 2
 #: The files a run folder's manifest records, in the order they are written.
 RUN_FILES = ("evaluations.csv", "tip_cells.csv", "tables.npz")
-#: Files that ``drrql plot`` and ``drrql report`` add to a run folder.
-DERIVED_FILES = ("figures", "report.md", "optimum.json")
+#: Files that ``drrql plot``, ``drrql report`` and ``drrql export`` add to a run folder.
+DERIVED_FILES = ("figures", "report.md", "optimum.json", "results.csv", "results.parquet")
 #: A manifest larger than this is not one of ours.
 MANIFEST_MAX_BYTES = 16 * 2**20
 
@@ -560,3 +560,141 @@ def _read_run(run_dir: Path, entry: dict[str, Any] | None, run_id: str) -> Run:
     label = str(meta.get("label") or entry.get("label") or registry.display_name(learner))
     preset = str(meta.get("preset") or entry.get("preset") or config.get("preset", "paper"))
     return Run(run_id, run_dir, manifest, evaluations, tips, label, preset, learner, episodes, seed)
+
+
+# --------------------------------------------------------------------------- results as data
+
+#: The leading columns of :func:`load`'s table, in order (the config fields follow them).
+TABLE_COLUMNS = (
+    "experiment",
+    "run_id",
+    "label",
+    "learner",
+    "preset",
+    "n_e",
+    "seed",
+    "episode",
+    "policy",
+    "return",
+    "outcome",
+    "length",
+    "cycles",
+    "tip_cells",
+)
+#: Config fields that the leading columns already hold (``learner``; ``episodes`` is ``n_e``).
+_SHOWN_FIELDS = ("learner", "episodes")
+
+
+def _cell_value(value: Any) -> Any:
+    """A config value as one table cell: scalars as they are, lists (cells, edges) as JSON."""
+    if isinstance(value, list | tuple | dict):
+        return json.dumps(value, separators=(",", ":"))
+    return value
+
+
+def run_rows(run: Run, experiment: str | None) -> list[dict[str, Any]]:
+    """The table rows of one run: one per (evaluation, policy), see :func:`load`."""
+    config = run.manifest.get("config", {})
+    fields: dict[str, Any] = {}
+    for section in ("task", "learner"):
+        for name, value in sorted((config.get(section) or {}).items()):
+            if name not in _SHOWN_FIELDS:
+                fields[name] = _cell_value(value)
+    tips = dict(run.tip_cells)
+    base = {
+        "experiment": experiment,
+        "run_id": run.run_id,
+        "label": run.label,
+        "learner": run.learner,
+        "preset": run.preset,
+        "n_e": run.episodes,
+        "seed": run.seed,
+    }
+    return [
+        {
+            **base,
+            "episode": row["episode"],
+            "policy": row["policy"],
+            "return": row["return"],
+            "outcome": row["outcome"],
+            "length": row["length"],
+            "cycles": row["cycles"],
+            "tip_cells": tips.get(row["episode"]),
+            **fields,
+        }
+        for row in run.evaluations
+    ]
+
+
+def load(path: Path | str) -> Any:
+    """A results folder as a tidy :class:`pandas.DataFrame`: one row per (run, evaluation
+    episode, policy).
+
+    ``path`` is an experiment folder (``drrql experiment --out``; every finished run, in the
+    order ``experiment.json`` lists them) or a single run folder (``drrql train --out``). Every
+    run is checked against its manifest first (:func:`verify_run`); a damaged one raises
+    :class:`RunIntegrityError` naming the file, a folder that is neither raises
+    :class:`ResultsFolderError`.
+
+    Columns: ``experiment`` (the experiment's name; None for a single run), ``run_id``,
+    ``label``, ``learner``, ``preset``, ``n_e`` (training episodes of the run), ``seed``, then
+    one evaluation: ``episode`` (training episodes done before it), ``policy`` (round_robin,
+    composed or joint), ``return`` (discounted, local clock), ``outcome`` (ok, goal or a
+    violation), ``length``, ``cycles``, ``tip_cells`` (distinct tip cells at that point), then
+    every task and learner field of the run's config by its name (``alpha``, ``slip``,
+    ``max_segment`` …; cells and lists such as ``start`` as JSON text). Runs listed in
+    ``experiment.json`` but not finished are left out and named in ``df.attrs["missing"]``.
+
+    Example: ``load("runs/quick").groupby(["learner", "preset", "policy"])["return"].mean()``.
+    """
+    try:
+        import pandas as pd
+    except ImportError:  # pragma: no cover - pandas is a dependency
+        raise ImportError("drrql.results.load needs pandas: pip install pandas") from None
+    results = load_results(path)
+    experiment = results.name if results.kind == "experiment" else None
+    rows = [row for run in results.runs for row in run_rows(run, experiment)]
+    frame = pd.DataFrame.from_records(rows)
+    if frame.empty:
+        frame = pd.DataFrame(columns=list(TABLE_COLUMNS))
+    for column in ("n_e", "seed", "episode", "length", "cycles"):
+        frame[column] = frame[column].astype("int64")
+    frame["return"] = frame["return"].astype("float64")
+    frame["tip_cells"] = frame["tip_cells"].astype("Int64")  # missing where none was recorded
+    frame.attrs["missing"] = list(results.missing)
+    frame.attrs["kind"] = results.kind
+    return frame
+
+
+#: The formats of :func:`export`.
+EXPORT_FORMATS = ("csv", "parquet")
+
+
+def export(
+    path: Path | str, fmt: str = "csv", out: Path | str | None = None, *, frame: Any = None
+) -> Path:
+    """Write :func:`load`'s table of ``path`` as one file, atomically; returns its path.
+
+    ``fmt``: ``csv`` or ``parquet`` (parquet needs pyarrow: ``pip install 'drrql[parquet]'``).
+    ``out``: the file to write (default ``<path>/results.<fmt>``). ``frame``: the table, when
+    already loaded.
+    """
+    if fmt not in EXPORT_FORMATS:
+        raise ValueError(f"format: {fmt!r} is not allowed; choose {' or '.join(EXPORT_FORMATS)}")
+    if fmt == "parquet":
+        try:
+            import pyarrow  # noqa: F401
+        except ImportError:
+            raise ImportError(
+                "--format parquet needs pyarrow, which is not installed: "
+                "pip install 'drrql[parquet]' (or pip install pyarrow), or use --format csv"
+            ) from None
+    if frame is None:
+        frame = load(path)
+    target = Path(out) if out is not None else Path(path) / f"results.{fmt}"
+    if fmt == "csv":
+        atomic_write(target, frame.to_csv(index=False, lineterminator="\n"))
+    else:
+        with atomic_path(target) as tmp:
+            frame.to_parquet(tmp, index=False)
+    return target

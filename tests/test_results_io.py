@@ -1,0 +1,183 @@
+"""Results as data and live logs: ``drrql.results.load``, ``drrql export``, the live
+``evaluations.csv`` of running runs, and the optional TensorBoard writer."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from drrql import results
+from drrql.cli import main
+from drrql.results import RunIntegrityError, load
+from drrql.sweep import load_experiment, run_experiment
+
+TINY_TOML = """
+name = "tiny"
+seeds = [0, 1]
+episodes = [600]
+presets = ["paper", "authors-code"]
+[overrides]
+eval_every = 200
+eval_start = 200
+half_width = 3
+start = [[1, 0], [2, 0]]
+goal = [-2, 1]
+max_segment = 2.5
+max_cycles = 30
+[[case]]
+learner = "drrql-msav"
+[[case]]
+learner = "team-ql"
+label = "team"
+"""
+TINY_ARGS = ["half_width=3", "start=[(1,0),(2,0)]", "goal=(-2,1)", "max_segment=2.5"]
+
+
+def quiet(*_args: object) -> None:
+    pass
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory) -> Path:
+    """A finished tiny sweep: 2 learners × 2 presets × 2 seeds, 3 evaluation points each."""
+    root = tmp_path_factory.mktemp("sweep")
+    (root / "exp.toml").write_text(TINY_TOML, encoding="utf-8")
+    out = root / "out"
+    run_experiment(
+        load_experiment(str(root / "exp.toml")), out, workers=1, progress=False, echo=quiet
+    )
+    return out
+
+
+def test_load_gives_one_tidy_row_per_run_evaluation_and_policy(sweep):
+    df = load(sweep)
+    assert list(df.columns[: len(results.TABLE_COLUMNS)]) == list(results.TABLE_COLUMNS)
+    # drrql-msav: 2 policies, team-ql: 1; 3 points; 2 presets × 2 seeds
+    assert df.groupby("learner").size().to_dict() == {"drrql-msav": 24, "team-ql": 12}
+    assert set(df["label"]) == {"drrql-msav", "team"}
+    assert set(df["preset"]) == {"paper", "authors-code"}
+    assert set(df["n_e"]) == {600} and set(df["seed"]) == {0, 1}
+    assert set(df["episode"]) == {200, 400, 600}
+    assert set(df["experiment"]) == {"tiny"}
+    assert df["return"].dtype == "float64" and df["episode"].dtype == "int64"
+    assert not df.duplicated(["run_id", "episode", "policy"]).any()
+    # config fields as columns, lists as JSON text
+    assert set(df["half_width"]) == {3} and set(df["max_segment"]) == {2.5}
+    assert set(df["start"]) == {"[[1,0],[2,0]]"} and "alpha" in df and "eval_every" in df
+    assert df.attrs["missing"] == []
+
+
+def test_load_agrees_with_the_run_files(sweep):
+    df = load(sweep)
+    run_id = "team__authors-code__ne600__s1"
+    rows = df[df["run_id"] == run_id]
+    on_disk = results.read_evaluations(sweep / "runs" / run_id)
+    assert rows["return"].tolist() == [r["return"] for r in on_disk]
+    assert rows["outcome"].tolist() == [r["outcome"] for r in on_disk]
+    tips = dict(results.read_tip_cells(sweep / "runs" / run_id))
+    assert rows["tip_cells"].tolist() == [tips[e] for e in rows["episode"]]
+    manifest = results.read_manifest(sweep / "runs" / run_id)
+    assert set(rows["alpha"]) == {manifest["config"]["learner"]["alpha"]}
+
+
+def test_load_takes_a_single_run_folder(sweep):
+    df = load(sweep / "runs" / "drrql-msav__paper__ne600__s0")
+    assert len(df) == 6 and set(df["policy"]) == {"round_robin", "composed"}
+    assert df["experiment"].isna().all() and set(df["run_id"]) == {"drrql-msav__paper__ne600__s0"}
+
+
+def test_load_refuses_a_damaged_run_by_file_and_a_folder_that_is_not_one(sweep, tmp_path):
+    import shutil
+
+    out = tmp_path / "out"
+    shutil.copytree(sweep, out)
+    csv = out / "runs" / "team__paper__ne600__s0" / "evaluations.csv"
+    csv.write_text(csv.read_text()[:-10])
+    with pytest.raises(RunIntegrityError, match="evaluations.csv"):
+        load(out)
+    with pytest.raises(results.ResultsFolderError, match="not an experiment folder"):
+        load(tmp_path)
+
+
+def test_load_names_the_unfinished_runs(sweep, tmp_path):
+    import shutil
+
+    out = tmp_path / "out"
+    shutil.copytree(sweep, out)
+    shutil.rmtree(out / "runs" / "team__paper__ne600__s1")
+    df = load(out)
+    assert df.attrs["missing"] == ["team__paper__ne600__s1"]
+    assert "team__paper__ne600__s1" not in set(df["run_id"])
+
+
+def test_export_csv_and_parquet_round_trip(sweep, tmp_path, capsys):
+    df = load(sweep)
+    out = tmp_path / "all.csv"
+    assert main(["export", str(sweep), "--out", str(out)]) == 0
+    assert f"wrote {out}: 36 rows from 8 run(s)" in capsys.readouterr().out
+    back = pd.read_csv(out)
+    assert back.shape == df.shape and back["return"].tolist() == df["return"].tolist()
+    pytest.importorskip("pyarrow")
+    pq = tmp_path / "all.parquet"
+    assert main(["export", str(sweep), "--format", "parquet", "--out", str(pq)]) == 0
+    pd.testing.assert_frame_equal(pd.read_parquet(pq), df, check_dtype=False)
+
+
+def test_export_writes_beside_the_results_by_default(sweep, tmp_path):
+    import shutil
+
+    out = tmp_path / "out"
+    shutil.copytree(sweep / "runs" / "team__paper__ne600__s0", out)
+    assert main(["export", str(out)]) == 0
+    assert (out / "results.csv").is_file()
+    assert "not a run's" not in (results.not_a_train_run(out) or "")  # results.csv is derived
+
+
+def test_export_without_pyarrow_says_how_to_get_it(sweep, tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "pyarrow", None)  # import pyarrow now fails
+    code = main(["export", str(sweep), "--format", "parquet", "--out", str(tmp_path / "a.parquet")])
+    err = capsys.readouterr().err
+    assert code == 2 and "pyarrow" in err and "drrql[parquet]" in err
+    assert not (tmp_path / "a.parquet").exists()
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["export", "NOPE"], "DIR: NOPE is not an experiment folder"),
+        (["export", "SWEEP", "--format", "xlsx"], "invalid choice"),
+        (["export", "SWEEP", "--out", "a.parquet"], "does not end in .csv"),
+        (["export", "SWEEP", "--out", "missing/a.csv"], "does not exist"),
+    ],
+)
+def test_export_refuses_bad_arguments_by_name(sweep, tmp_path, monkeypatch, capsys, argv, needle):
+    monkeypatch.chdir(tmp_path)
+    argv = [str(sweep) if a == "SWEEP" else a for a in argv]
+    assert main(argv) == 2
+    assert needle in capsys.readouterr().err
+
+
+def test_the_quick_experiment_loads_as_the_readme_says(tmp_path):
+    """The README's one-liner, on a smaller sweep of the same shape (quick takes ~15 s)."""
+    (tmp_path / "exp.toml").write_text(TINY_TOML, encoding="utf-8")
+    code = "import drrql, pandas; print(drrql.results.load('out').groupby('learner').size())"
+    subprocess.run(
+        [sys.executable, "-m", "drrql", "experiment", "exp.toml", "--out", "out", "--workers", "1"],
+        cwd=tmp_path,
+        check=True,
+        capture_output=True,
+    )
+    shown = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, check=True, capture_output=True, text=True
+    ).stdout
+    assert "drrql-msav    24" in shown and "team-ql       12" in shown
+
+
+def test_experiment_json_lists_what_load_reads(sweep):
+    listed = [r["run_id"] for r in json.loads((sweep / "experiment.json").read_text())["runs"]]
+    assert list(dict.fromkeys(load(sweep)["run_id"])) == listed
