@@ -37,6 +37,9 @@ examples:
   drrql render --map tiny.txt --set max_segment=2.0 --random 50 --out tiny.gif
       a task from an ASCII map (S source, 1-9 robots, G goal, . free; top row = largest y)
   drrql render --set "start=[(1,0),(2,0)]" --set goal="(-2,0)" --set half_width=3 --out two.png
+  drrql render --policy runs/a --out ep.gif
+      the greedy episode of a trained run (its task; D-RR-QL runs play round-robin moves,
+      joint learners joint steps; capped at the run's eval_cycles, as its evaluations were)
 
 actions: 0 up (y+1), 1 right (x+1), 2 down (y-1), 3 left (x-1), 4 none; names and first letters
 (u r d l n) work too. An animation stops at the first terminal move (goal or a violation), which
@@ -87,18 +90,26 @@ def add_render_command(subparsers: Any) -> None:
         "round_robin mode: one action per local step ('a;a;a')",
     )
     which.add_argument(
+        "--policy",
+        metavar="RUN_DIR",
+        type=path_text,
+        help="the greedy episode of a trained run folder (drrql.load_policy); the task is the "
+        "run's, so no --map, --set, --positions or --mode",
+    )
+    which.add_argument(
         "--random",
         metavar="STEPS",
         type=bounded_int(0, MAX_STEPS),
         help=f"STEPS uniformly random moves, 0 … {MAX_STEPS:,} (see --seed)",
     )
     play.add_argument(
-        "--seed", type=bounded_int(0, MAX_SEED), help="seed of --random, ≥ 0 (default 0)"
+        "--seed",
+        type=bounded_int(0, MAX_SEED),
+        help="seed of --random, or of the slip noise with --policy, ≥ 0 (default 0)",
     )
     play.add_argument(
         "--mode",
         choices=("joint", "round_robin"),
-        default="joint",
         help="joint moves (all robots at once) or round-robin local moves (default: joint)",
     )
     out = p.add_argument_group("output")
@@ -131,8 +142,12 @@ def cmd_render(args: argparse.Namespace) -> int:
         raise CliError(f"--out: {args.out!r} is a directory")
     if not os.access(directory, os.W_OK):
         raise CliError(f"--out: directory {directory!r} is not writable")
-    if args.seed is not None and args.random is None:
-        raise CliError("--seed: only with --random")
+    if args.seed is not None and args.random is None and args.policy is None:
+        raise CliError("--seed: only with --random or --policy")
+    if args.policy is not None:
+        return _render_policy(args, ext)
+    if args.mode is None:
+        args.mode = "joint"
 
     from .. import render
 
@@ -192,4 +207,51 @@ def cmd_render(args: argparse.Namespace) -> int:
     else:
         render.save_gif(task, frames, args.out, fps=args.fps, title=args.title, mode=args.mode)
         print(f"wrote {args.out}: {len(frames)} frame(s), {moves} move(s), {outcome}")
+    return 0
+
+
+def _render_policy(args: argparse.Namespace, ext: str) -> int:
+    """``drrql render --policy RUN_DIR``: the run's greedy episode."""
+    from .. import render
+    from ..policy import PolicyError, load_policy
+    from ..results import RunIntegrityError
+
+    given = [
+        opt
+        for opt, value in (
+            ("--map", args.map),
+            ("--set", args.set),
+            ("--positions", args.positions),
+            ("--mode", args.mode),
+        )
+        if value
+    ]
+    if given:
+        raise CliError(f"{given[0]}: not with --policy (the task and the game are the run's)")
+    try:
+        policy = load_policy(args.policy)
+    except (PolicyError, RunIntegrityError) as err:
+        raise CliError(f"--policy: {err}") from None
+    rollout = policy.rollout(seed=args.seed or 0, max_cycles=policy.config.learner.eval_cycles)
+    task, mode = policy.task, policy.game
+    frames = render.episode_frames(task, rollout.executed, mode=mode)
+    seed = policy.manifest.get("seed")
+    heading = args.title or f"{policy.learner_name} seed {seed} · greedy"
+    last_pos, last = frames[-1]
+    outcome = render.outcome_text(task, last_pos, last.violations if last is not None else ())
+    if ext == ".png":
+        render.save_png(
+            task,
+            args.out,
+            last_pos,
+            last.violations if last is not None else (),
+            title=f"{heading} · {render.frame_title(task, frames, len(frames) - 1, mode)}",
+            previous=frames[-2][0] if len(frames) > 1 else None,
+        )
+    else:
+        render.save_gif(task, frames, args.out, fps=args.fps, title=heading, mode=mode)
+    print(
+        f"wrote {args.out}: {policy.learner_name} greedy episode, {rollout.length} move(s), "
+        f"{outcome}, return {rollout.ret:.4g}"
+    )
     return 0
