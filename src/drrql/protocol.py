@@ -128,6 +128,7 @@ def train(
     checkpoint_every: int = 0,
     should_stop: Callable[[], bool] | None = None,
     on_event: Callable[[str], None] | None = None,
+    learner_factory: Callable[[RunConfig], Learner] | None = None,
 ) -> RunResult:
     """Run the protocol for one (config, seed); see the module docstring.
 
@@ -142,6 +143,9 @@ def train(
     ``should_stop`` is asked between batches of episodes (at least every
     :data:`STOP_CHECK_EPISODES`); when it returns true, the state is saved to ``checkpoint`` (if
     given) and :class:`drrql.errors.TrainingStoppedError` is raised. Asking it changes no result.
+
+    ``learner_factory`` builds the learner instead of :func:`make_learner` (the distributed
+    team, :mod:`drrql.distributed`).
     """
     cfg = config.learner
     report = on_event or _to_stderr
@@ -152,7 +156,7 @@ def train(
         result = RunResult(config=config, seed=int(seed))
         result.compile_seconds = compile_seconds
         train_seq, eval_seq = np.random.SeedSequence(int(seed)).spawn(2)
-        learner = make_learner(config)
+        learner = (learner_factory or make_learner)(config)
         result.learner = learner
         return result, learner, np.random.default_rng(train_seq), np.random.default_rng(eval_seq)
 
