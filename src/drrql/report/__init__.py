@@ -17,7 +17,10 @@ Sections:
    the tip cells at that point, the tip cells at the end of training, the best (shortest) greedy
    length to the goal — local moves / cycles for the round-robin policy, joint steps for the
    composed and joint policies — and the optimum by search, with the paper's numbers beside them.
-4. **Environment** — package versions, git revisions, machines, the total wall time (sum over
+4. **Beyond the paper** — for folders that train under slip, on a harder task or with
+   ``drrql-plus``: success under slip beside the exact limit, training time to the first greedy
+   goal, and where each learner stops working (:mod:`drrql.report.beyond`).
+5. **Environment** — package versions, git revisions, machines, the total wall time (sum over
    runs) and where it goes per group, the peak memory over runs, and the search times.
 
 The optimum (docs/spec.md §3.8) comes from :mod:`drrql.search` (A* with the tip-distance
@@ -38,6 +41,8 @@ from typing import Any
 from ..atomic import atomic_write
 from ..plots import figure_paths, iter_figure_links, make_figures
 from ..results import Results, load_results
+from .beyond import LIMITS_CACHE
+from .beyond import section as beyond_section
 from .claims import claims_rows
 from .numbers import OPTIMUM_CACHE, REPORT_NAME, SEARCH_MODES, table
 from .optimum import optimum
@@ -47,9 +52,12 @@ from .sections import GROUP_HEADER, environment_lines, group_rows
 
 
 def render_report(
-    results: Results, optima: dict[str, dict[str, Any]], figures: Sequence[tuple[str, str]]
+    results: Results,
+    optima: dict[str, dict[str, Any]],
+    figures: Sequence[tuple[str, str]],
+    limits_cache: Path | None = None,
 ) -> str:
-    """The text of report.md."""
+    """The text of report.md (``limits_cache``: where the limits under noise are cached)."""
     title = "Experiment" if results.kind == "experiment" else "Run"
     lines = [f"# {title} report: {results.name}", ""]
     if results.description:
@@ -88,6 +96,9 @@ def render_report(
         "",
     ]
     lines += table(GROUP_HEADER, group_rows(results, optima))
+    beyond = beyond_section(results, optima, limits_cache)
+    if beyond:
+        lines += ["", *beyond]
     lines += ["", "## Environment", ""]
     lines += environment_lines(results, optima)
     return "\n".join(lines) + "\n"
@@ -111,7 +122,9 @@ def write_report(
     if make_missing_figures and not all(p.is_file() for p in figure_paths(directory)):
         make_figures(directory)
     optima = optimum(results, search, directory / OPTIMUM_CACHE)
-    text = render_report(results, optima, list(iter_figure_links(directory)))
+    text = render_report(
+        results, optima, list(iter_figure_links(directory)), directory / LIMITS_CACHE
+    )
     path = directory / REPORT_NAME
     atomic_write(path, text)
     return path

@@ -111,7 +111,7 @@ def num(value: float | int | None, digits: int = 0) -> str:
     return f"{round(value):,}"
 
 
-def mean_text(values: Sequence[int | None], digits: int = 0) -> str:
+def mean_text(values: Sequence[float | None], digits: int = 0) -> str:
     """``mean (s0: a · s1: never · …)`` over the values that exist."""
     have = [v for v in values if v is not None]
     if not have:

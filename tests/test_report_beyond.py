@@ -1,0 +1,115 @@
+"""The report's section beyond the paper: success under slip recomputed from the CSVs, the limit
+beside it from drrql.limits, task and setting names, the where-it-stops matrix."""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from pathlib import Path
+
+import pytest
+
+from drrql import limits, report
+from drrql.config import RunConfig
+from drrql.layouts import layout_fields
+from drrql.protocol import train
+from drrql.report import beyond
+from drrql.results import load_results, write_run
+
+TINY = {
+    "eval_start": 100,
+    "eval_every": 100,
+    "half_width": 3,
+    "start": [(1, 0), (2, 0)],
+    "goal": (-3, 0),
+    "max_segment": 2.0,
+    "eval_cycles": 20,
+}
+#: (run_id, label, overrides, seed)
+RUNS = [
+    ("slip-s0", "msav-slip", {"learner": "drrql-msav", "slip": 0.1, "eval_episodes": 20}, 0),
+    ("slip-s1", "msav-slip", {"learner": "drrql-msav", "slip": 0.1, "eval_episodes": 20}, 1),
+    ("plus-s0", "plus-undirected", {"learner": "drrql-plus", "directed": False}, 0),
+]
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("beyond") / "tiny"
+    entries = [
+        {
+            "run_id": run_id,
+            "label": label,
+            "preset": "paper",
+            "learner": overrides["learner"],
+            "episodes": 400,
+            "seed": seed,
+            "overrides": {**TINY, **overrides, "episodes": 400},
+        }
+        for run_id, label, overrides, seed in RUNS
+    ]
+    root.mkdir(parents=True)
+    (root / "experiment.json").write_text(json.dumps({"name": "tiny", "runs": entries}))
+    for entry in entries:
+        t0 = time.perf_counter()
+        result = train(RunConfig.from_overrides(entry["overrides"]), entry["seed"], progress=False)
+        meta = {k: entry[k] for k in ("run_id", "label", "preset")}
+        write_run(
+            root / "runs" / entry["run_id"],
+            result,
+            time.perf_counter() - t0,
+            extra={"experiment": {"name": "tiny", **meta}},
+        )
+    return root
+
+
+def _success_by_hand(run_dir: Path, policy: str) -> float:
+    with open(run_dir / "evaluations.csv", encoding="utf-8") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["policy"] == policy]
+    last = max(int(r["episode"]) for r in rows)
+    at_end = [r for r in rows if int(r["episode"]) == last]
+    assert len(at_end) == 20
+    return sum(r["outcome"] == "goal" for r in at_end) / len(at_end)
+
+
+def test_success_at_end_is_the_last_points_goal_fraction(folder):
+    results = load_results(folder)
+    group = results.groups[0]
+    fractions, count = beyond.success_at_end(group, "round_robin")
+    assert count == 20
+    assert fractions == [
+        _success_by_hand(folder / "runs" / r, "round_robin") for r in ("slip-s0", "slip-s1")
+    ]
+
+
+def test_limit_beside_it_is_the_exact_one(folder):
+    cache = folder / beyond.LIMITS_CACHE
+    entries = beyond.limits(load_results(folder), cache)
+    task = RunConfig.from_overrides({**TINY, "slip": 0.1}).task
+    rr = limits.success_limit(task, 20).probability
+    joint = limits.success_limit(task, 20, mode="joint").probability
+    got = {key.split("|")[1]: e["probability"] for key, e in entries.items()}
+    assert got == pytest.approx({"round_robin": rr, "joint": joint})
+    assert json.loads(cache.read_text()) == entries  # cached for the next report
+
+
+def test_report_holds_the_section(folder):
+    text = (report.write_report(folder, search="both")).read_text()
+    section = text[text.index("## Beyond the paper") : text.index("## Environment")]
+    rr = _success_by_hand(folder / "runs" / "slip-s0", "round_robin")
+    assert f"s0: {100 * rr:.0f}" in section
+    assert "drrql-plus · paper (directed=False)" in section  # the changed field is named
+    assert "### Where each learner stops working" in section
+    header = next(line for line in section.splitlines() if line.startswith("| learner · preset"))
+    assert header.split(" | ")[1:] == ["custom slip 0.1", "custom |"]
+
+
+def test_task_names():
+    def config(fields):
+        return RunConfig.from_overrides(fields).to_dict()
+
+    assert beyond.task_name(config({})) == "paper"
+    assert beyond.task_name(config({"slip": 0.05})) == "paper slip 0.05"
+    assert beyond.task_name(config(layout_fields("tight-hose"))) == "tight-hose"
+    assert beyond.task_name(config(TINY)) == "custom"
