@@ -27,6 +27,7 @@ from typing import Any
 from .. import __version__
 from ..errors import ConfigError, SweepFailedError, SweepInterruptedError
 from .common import FORMATTER, PROG, CliError, Parser, parse_actions, parse_value
+from .deploy_cmd import add_deploy_command
 from .export_cmd import add_export_command
 from .render_cmd import add_render_command
 from .sweep_cmd import (
@@ -48,6 +49,7 @@ SUBCOMMANDS: list[Callable[[Any], None]] = [
     add_plot_command,
     add_report_command,
     add_export_command,
+    add_deploy_command,
 ]
 
 

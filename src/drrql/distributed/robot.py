@@ -188,6 +188,9 @@ class Robot:
         elif op == "load":
             self.load(args)
             self.reply("load")
+        elif op == "log":
+            self.reply("log", self.ep.log)
+            self.ep.log = [] if args else None
         elif op == "counts":
             self.reply("counts", (self.ep.counts, dict(self.gate.rejected)))
         elif op == "stop":

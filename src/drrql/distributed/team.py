@@ -427,6 +427,15 @@ class Team:
             total.bytes.pop(kind, None)
         return total
 
+    def set_logging(self, members: list[str], on: bool) -> list[tuple[Any, ...]]:
+        """Start (``on``) or stop logging every message the members and the coordinator send;
+        returns what was logged until now."""
+        self._command(members, "log", on)
+        logged = [row for rows in self._wait_replies(members, "log").values() for row in rows or ()]
+        logged += self.ep.log or []
+        self.ep.log = [] if on else None
+        return logged
+
     def rejected_total(self) -> dict[str, int]:
         """Messages rejected by the receivers' gates so far, by reason."""
         self._gather_counts()

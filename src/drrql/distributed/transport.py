@@ -40,6 +40,9 @@ class Endpoint:
         self.counts = Counts()
         self.heartbeats = 0
         self.lost = 0
+        #: When a list: every message sent is logged as (time, src, dst, kind, job, episode,
+        #: step, bytes).
+        self.log: list[tuple[Any, ...]] | None = None
         self._out: dict[str, Connection] = {}
         self._seq = 0
         self._lock = threading.Lock()
@@ -90,6 +93,19 @@ class Endpoint:
                     self.heartbeats += 1
                 else:
                     self.counts.add(m.kind, len(data))
+                    if self.log is not None:
+                        self.log.append(
+                            (
+                                time.time(),
+                                self.name,
+                                dst,
+                                m.kind,
+                                m.job,
+                                m.episode,
+                                m.step,
+                                len(data),
+                            )
+                        )
                 try:
                     conn = self._out.get(dst) or self._connect(dst)
                     conn.send_bytes(data)

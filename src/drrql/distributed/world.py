@@ -48,7 +48,7 @@ class World:
         self.job = -1
         self.mode: str | None = None
         self.running = True
-        self.log: list[tuple[Any, ...]] | None = None
+        self.moves: list[list[int]] = []  # an evaluation episode's executed actions
 
     def run(self) -> None:
         self.reply("hello", (self.ep.address, os.getpid()))
@@ -105,8 +105,8 @@ class World:
         elif op == "counts":
             self.reply("counts", (self.ep.counts, dict(self.gate.rejected)))
         elif op == "log":
-            self.log = [] if args else None
-            self.reply("log")
+            self.reply("log", self.ep.log)
+            self.ep.log = [] if args else None
         elif op == "stop":
             self.running = False
 
@@ -115,6 +115,7 @@ class World:
         self.gate.forget_before(job)
         self.first, self.last = first, last
         self.limit = max_cycles if mode == COMPOSED else max_cycles * self.n
+        self.moves = []
         self.gamma = self.config.learner.gamma
         self.new_episode(first)
 
@@ -147,12 +148,14 @@ class World:
                 self.ret, self.discount, reward, rk.joint_discount(self.gamma, self.n)
             )
             mover = -1
+            played = executed.tolist()
         else:
             mover_name = self.order[self.t % self.n]
             msg = self.gate.take("action", self.job, self.episode, self.t, mover_name)
             if msg is None:
                 return False
             mover = self.order.index(mover_name)
+            played = [mover, int(msg.body)]
             outcome, bits, reward, next_code = rk.world_local_move(
                 self.lay, self.disc_index, self.verts, self.new, mover, msg.body, self.episode,
                 self.mode == TRAIN, self.tip_seen, self.counters,
@@ -165,14 +168,14 @@ class World:
             self.ep.send(
                 robot_name(k), self.ep.make("observation", self.job, self.episode, self.t, body)
             )
-        if self.log is not None:
-            self.log.append((self.episode, self.t, mover, *body[1:], self.verts.tolist()))
+        if self.mode != TRAIN:
+            self.moves.append(played)
         if outcome == OK and not truncated:
             self.t += 1
             return True
         if self.mode != TRAIN:
             self.mode = None
-            self.reply("evaluated", (self.ret, int(outcome), self.t + 1, self.log))
+            self.reply("evaluated", (self.ret, int(outcome), self.t + 1, self.moves))
         elif self.episode + 1 < self.last:
             self.new_episode(self.episode + 1)
         else:
