@@ -181,3 +181,86 @@ def test_the_quick_experiment_loads_as_the_readme_says(tmp_path):
 def test_experiment_json_lists_what_load_reads(sweep):
     listed = [r["run_id"] for r in json.loads((sweep / "experiment.json").read_text())["runs"]]
     assert list(dict.fromkeys(load(sweep)["run_id"])) == listed
+
+
+# --------------------------------------------------------------------------- live logs
+
+
+def tiny_spec(tmp_path: Path):
+    (tmp_path / "exp.toml").write_text(TINY_TOML, encoding="utf-8")
+    experiment = load_experiment(str(tmp_path / "exp.toml"))
+    return experiment, experiment.runs[0]  # drrql-msav, paper, seed 0
+
+
+def test_the_live_log_holds_every_evaluation_as_it_happens(tmp_path):
+    from drrql import protocol
+
+    experiment, spec = tiny_spec(tmp_path)
+    path = tmp_path / "live" / "evaluations.csv"
+    live = results.LiveLog(path)
+    seen: list[tuple[int, bytes]] = []
+
+    def spy(result):
+        live(result)
+        seen.append((len(result.evaluations), path.read_bytes()))
+        assert path.read_text() == results.evaluations_csv(result)  # at every point
+
+    result = protocol.train(spec.config(), spec.seed, progress=False, on_evaluation=spy)
+    assert [n for n, _ in seen] == [2, 4, 6]  # 2 policies at each of 3 points
+    assert all(a[1].startswith(b[1][: len(a[1])]) for a, b in zip(seen, seen[1:], strict=False))
+    out = tmp_path / "run"
+    results.write_run(out, result, 1.0)
+    assert (out / "evaluations.csv").read_bytes() == path.read_bytes()
+
+
+def test_a_stopped_sweep_keeps_its_live_log_and_the_resumed_run_ends_identical(sweep, tmp_path):
+    from drrql.sweep import live_path, run_one
+
+    experiment, spec = tiny_spec(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "experiment.json").write_text(experiment.to_json())
+    asks = iter([False] * 3 + [True] * 100)  # stop once the first checkpoint (200 episodes) is due
+    summary = run_one(spec, str(out), "tiny", 200, should_stop=lambda: next(asks))
+    assert summary["status"] == "stopped", summary
+    live = live_path(out, spec.run_id)
+    logged = results.read_live_evaluations(live)
+    assert logged and all(r["episode"] <= summary["episode"] for r in logged)
+    assert not (out / "runs" / spec.run_id).exists()  # a run folder that exists is complete
+    with open(live, "ab") as fh:  # as a kill in the middle of a write would leave it
+        fh.write(b"400,round_robin,0.1")
+    assert results.read_live_evaluations(live) == logged  # the cut line is not read
+    run_experiment(experiment, out, workers=1, progress=False, echo=quiet, checkpoint_every=200)
+    for run in experiment.runs:
+        done = out / "runs" / run.run_id / "evaluations.csv"
+        assert done.read_bytes() == (sweep / "runs" / run.run_id / "evaluations.csv").read_bytes()
+    assert not (out / "live").exists() and not (out / "checkpoints").exists()
+
+
+def test_a_live_log_of_another_config_is_replaced(tmp_path):
+    from drrql import protocol
+
+    _, spec = tiny_spec(tmp_path)
+    path = tmp_path / "evaluations.csv"
+    path.write_text(results.EVALUATIONS_HEADER + "200,round_robin,9.0,goal,1,1\n")
+    live = results.LiveLog(path)
+    result = protocol.train(spec.config(), spec.seed, progress=False, on_evaluation=live)
+    assert path.read_text() == results.evaluations_csv(result)
+
+
+def test_train_writes_its_live_log_into_out_and_a_stopped_one_is_replaced(tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "evaluations.csv").write_text(results.EVALUATIONS_HEADER)  # a killed train's log
+    assert results.unfinished_run(out)
+    argv = ["train", "--episodes", "400", "--out", str(out), "--no-progress", *TINY_ARGS]
+    assert main([*argv, "eval_every=200", "eval_start=200"]) == 0  # no --overwrite needed
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        ["evaluations.csv", "manifest.json", "tables.npz", "tip_cells.csv"]
+    )
+    results.verify_run(out)
+    assert len(results.read_evaluations(out)) == 4
+    before = (out / "manifest.json").read_bytes()
+    assert main([*argv, "eval_every=200", "eval_start=200"]) == 2  # a finished run is kept
+    assert "use --overwrite" in capsys.readouterr().err
+    assert (out / "manifest.json").read_bytes() == before

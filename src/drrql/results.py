@@ -18,6 +18,7 @@ manifest equals an uninterrupted one's apart from those fields.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
@@ -101,6 +102,8 @@ def not_a_train_run(folder: Path) -> str | None:
     beside nothing but run files and what plot and report add."""
     if (folder / "experiment.json").exists():
         return "it is an experiment folder (it holds experiment.json)"
+    if unfinished_run(folder):
+        return None  # a stopped run's live log: nothing to keep
     if not (folder / "manifest.json").is_file():
         return "it is not a run folder (no manifest.json)"
     others = sorted(
@@ -208,6 +211,7 @@ def manifest_of(
 
 
 def evaluations_csv(result: Any) -> str:
+    """The text of a run's evaluations.csv."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(EVALUATION_COLUMNS)
@@ -265,18 +269,108 @@ def write_run(
     return out
 
 
+# --------------------------------------------------------------------------- live logs
+
+#: The header line of every evaluations.csv.
+EVALUATIONS_HEADER = ",".join(EVALUATION_COLUMNS) + "\n"
+
+
+class LiveLog:
+    """A run's evaluations.csv, appended to as the evaluations happen (a callable for
+    :func:`drrql.protocol.train`'s ``on_evaluation``).
+
+    The file always holds the header and the evaluations done so far, in the format and order of
+    the finished run folder's ``evaluations.csv`` (:func:`evaluations_csv`), so at the end of the
+    run it is byte-identical to it. Each evaluation point's lines go out in one ``write`` on a
+    file opened for appending: a reader sees whole lines (a kill mid-write can leave at most a
+    cut last line, which :func:`read_live_evaluations` drops and the next writer cuts off).
+
+    Resuming: a run is a function of (config, seed), so what a killed run logged is a prefix of
+    what its resumption logs; the file is kept (cut to its last whole line) and each later point
+    adds only the lines it does not hold yet. A file that is not such a prefix (another config)
+    is replaced, atomically, by the run's own lines.
+
+    The live file is never part of a manifest: a run folder's manifest records the copy that
+    :func:`write_run` writes once the run is over, which never grows.
+    """
+
+    def __init__(self, path: Path | str) -> None:
+        self.path = Path(path)
+        self._text: str | None = None
+
+    def open(self) -> None:
+        """Create the file (and its folder), or keep what an earlier try of the run logged."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            data = self.path.read_bytes().decode("utf-8")
+        except (OSError, UnicodeDecodeError):  # none yet, or not ours: start it anew
+            data = ""
+        whole = data[: data.rfind("\n") + 1]
+        if not whole.startswith(EVALUATIONS_HEADER):
+            whole = EVALUATIONS_HEADER
+            atomic_write(self.path, whole)
+        elif len(whole) != len(data):
+            os.truncate(self.path, len(whole.encode("utf-8")))
+        self._text = whole
+
+    def __call__(self, result: Any) -> None:
+        """Bring the file up to ``result.evaluations`` (called at every evaluation point)."""
+        if self._text is None:
+            self.open()
+        assert self._text is not None
+        full = evaluations_csv(result)
+        if full.startswith(self._text):
+            new = full[len(self._text) :].encode("utf-8")
+            if new:
+                fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
+                try:
+                    view = memoryview(new)
+                    while view:
+                        view = view[os.write(fd, view) :]
+                finally:
+                    os.close(fd)
+        elif not self._text.startswith(full):
+            atomic_write(self.path, full)  # not this run's lines: start over with its own
+        else:
+            return  # the file is ahead: the resumed run is redoing points it already holds
+        self._text = full
+
+    def remove(self) -> None:
+        """Remove the live file and its folder when that is left empty (the run is written)."""
+        self.path.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            self.path.parent.rmdir()
+
+
+def read_live_evaluations(path: Path | str) -> list[dict[str, Any]]:
+    """The whole rows of a live evaluations.csv (a cut last line is left out), typed."""
+    data = Path(path).read_bytes().decode("utf-8", errors="replace")
+    rows = list(csv.DictReader(io.StringIO(data[: data.rfind("\n") + 1])))
+    return [_typed(r) for r in rows]
+
+
+def unfinished_run(folder: Path | str) -> bool:
+    """Whether ``folder`` holds only a live evaluations.csv, no manifest: a ``drrql train`` run
+    that was stopped before it finished (nothing in it is kept)."""
+    folder = Path(folder)
+    try:
+        names = sorted(p.name for p in folder.iterdir())
+    except OSError:
+        return False
+    return names == ["evaluations.csv"]
+
+
 def read_evaluations(run_dir: Path | str) -> list[dict[str, Any]]:
     """The rows of a run's evaluations.csv, typed."""
     with open(Path(run_dir) / "evaluations.csv", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
-    for r in rows:
-        r["episode"], r["length"], r["cycles"] = (
-            int(r["episode"]),
-            int(r["length"]),
-            int(r["cycles"]),
-        )
-        r["return"] = float(r["return"])
-    return rows
+    return [_typed(r) for r in rows]
+
+
+def _typed(r: dict[str, Any]) -> dict[str, Any]:
+    r["episode"], r["length"], r["cycles"] = int(r["episode"]), int(r["length"]), int(r["cycles"])
+    r["return"] = float(r["return"])
+    return r
 
 
 def read_tip_cells(run_dir: Path | str) -> list[tuple[int, int]]:

@@ -26,7 +26,9 @@ at least one run and at most :data:`MAX_RUNS`.
 
 Output folder: ``experiment.json`` (the expanded runs), ``runs/<run_id>/`` (one run folder each,
 written atomically by :func:`drrql.results.write_run`; its manifest records every file's size
-and SHA-256) and ``checkpoints/`` while runs are in flight. ``--out`` must be new, empty, or
+and SHA-256), and while runs are in flight ``checkpoints/`` and ``live/<run_id>/evaluations.csv``
+(each running run's evaluations so far, appended as they happen: :class:`drrql.results.LiveLog`;
+removed once the run folder is written, which holds the same file). ``--out`` must be new, empty, or
 this experiment's folder, and writable; one sweep at a time holds it (``.drrql-lock``).
 Rerunning the same command skips finished runs, recomputes a run whose files fail their
 manifest's checks (the damaged folder is moved to ``quarantine/``, and the line says why), and
@@ -40,6 +42,7 @@ is kept. A second one ends the workers at once (the last checkpoints still resum
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -348,6 +351,12 @@ def checkpoint_path(out: Path, run_id: str) -> Path:
     return out / "checkpoints" / f"{run_id}.npz"
 
 
+def live_path(out: Path, run_id: str) -> Path:
+    """Where a running run appends its evaluations (:class:`drrql.results.LiveLog`):
+    ``OUT/live/<run_id>/evaluations.csv``, removed once the run folder is written."""
+    return out / "live" / run_id / "evaluations.csv"
+
+
 def run_one(
     spec: RunSpec,
     out_dir: str,
@@ -362,7 +371,7 @@ def run_one(
     the run save a checkpoint and return early, with ``status`` "stopped" (or "not started").
     """
     from .protocol import remove_checkpoint, train
-    from .results import write_run
+    from .results import LiveLog, write_run
 
     def stop() -> bool:
         return bool(
@@ -377,12 +386,15 @@ def run_one(
     checkpoint = checkpoint_path(out, spec.run_id)
     checkpoint.parent.mkdir(parents=True, exist_ok=True)
     notes: list[str] = []
+    live = LiveLog(live_path(out, spec.run_id))
+    live.open()
     t0 = time.perf_counter()
     try:
         result = train(
             spec.config(),
             spec.seed,
             progress=False,
+            on_evaluation=live,
             checkpoint=checkpoint,
             checkpoint_every=checkpoint_spacing(checkpoint_every, spec.episodes),
             should_stop=stop,
@@ -407,6 +419,7 @@ def run_one(
     }
     write_run(target, result, time.perf_counter() - t0, overwrite=True, extra=extra)
     remove_checkpoint(checkpoint)
+    live.remove()
     firsts = {
         p: (e.episode if (e := result.first_goal(p)) else None)
         for p in ("round_robin", "composed", "joint")
@@ -996,8 +1009,8 @@ def _run_on_ray(
 
 def _cleanup(out: Path, experiment: Experiment) -> None:
     """Remove what this sweep's own writers may have left half-written: the temporary siblings
-    of its run folders and checkpoints, the stop request, then ``checkpoints/`` when empty.
-    Nothing else is touched."""
+    of its run folders and checkpoints, the stop request, the live logs of finished runs, then
+    ``checkpoints/`` and ``live/`` when empty. Nothing else is touched."""
     ids = [s.run_id for s in experiment.runs]
     runs = out / "runs"
     if runs.is_dir():
@@ -1014,6 +1027,18 @@ def _cleanup(out: Path, experiment: Experiment) -> None:
                 entry.unlink(missing_ok=True)
         if not any(checkpoints.iterdir()):
             checkpoints.rmdir()
+    live = out / "live"
+    if live.is_dir():
+        for i in ids:
+            if (runs / i / "manifest.json").is_file() and (live / i).is_dir():
+                (live / i / "evaluations.csv").unlink(missing_ok=True)
+                for entry in (live / i).iterdir():
+                    if is_temp_of(entry.name, "evaluations.csv"):
+                        entry.unlink(missing_ok=True)
+                with contextlib.suppress(OSError):
+                    (live / i).rmdir()
+        with contextlib.suppress(OSError):
+            live.rmdir()
     (out / STOP_NAME).unlink(missing_ok=True)
 
 

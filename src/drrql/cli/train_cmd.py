@@ -15,6 +15,7 @@ from .common import (
     path_text,
     positive_int,
 )
+from .team_cmd import add_team_options, cmd_train_team
 
 _TRAIN_EPILOG = """\
 examples:
@@ -58,7 +59,9 @@ def add_train_command(subparsers: Any) -> None:
         "train",
         help="train one learner on one seed and write its run folder",
         description="Train one learner with the paper's protocol and write manifest.json,\n"
-        "evaluations.csv, tip_cells.csv and tables.npz into --out (atomically).",
+        "evaluations.csv, tip_cells.csv and tables.npz into --out (atomically). While it\n"
+        "trains, --out/evaluations.csv grows by the evaluations done so far (a live log; the\n"
+        "run counts as finished only once manifest.json is there).",
         epilog=_TRAIN_EPILOG,
         formatter_class=FORMATTER,
     )
@@ -103,6 +106,7 @@ def add_train_command(subparsers: Any) -> None:
         type=path_text,
         help="geds: start from a grid run folder's tables and vetoes",
     )
+    add_team_options(p)
     p.add_argument(
         "overrides", nargs="*", metavar="FIELD=VALUE", help="set any task or learner field"
     )
@@ -117,7 +121,7 @@ def check_train_out(out: Any, overwrite: bool) -> None:
     from pathlib import Path
 
     from ..atomic import writable_problem
-    from ..results import not_a_train_run
+    from ..results import not_a_train_run, unfinished_run
 
     out = Path(out)
     if out.exists() and not out.is_dir():
@@ -126,7 +130,7 @@ def check_train_out(out: Any, overwrite: bool) -> None:
     target = Path(os.path.abspath(out))
     if target == here or target in here.parents or out.resolve() in (here, *here.parents):
         raise CliError(f"--out: {out} is the current folder or holds it; choose a new folder")
-    if out.is_dir() and any(out.iterdir()):
+    if out.is_dir() and any(out.iterdir()) and not unfinished_run(out):
         if not overwrite:
             raise CliError(f"--out: {out} exists and is not empty (use --overwrite to replace it)")
         reason = not_a_train_run(out)
@@ -141,7 +145,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from ..protocol import train
-    from ..results import write_run
+    from ..results import LiveLog, unfinished_run, write_run
 
     config = run_config_from_args(args)
     out = Path(args.out)
@@ -150,11 +154,24 @@ def cmd_train(args: argparse.Namespace) -> int:
         return _cmd_train_geds(args, config, out)
     if getattr(args, "init_from", None):
         raise CliError("--init-from needs --task geds")
+    if getattr(args, "agents", "inline") != "inline":
+        return cmd_train_team(args, config, out)
+    # the live log: OUT/evaluations.csv while training, unless OUT holds a finished run until the
+    # new one replaces it (then the log would break the old one)
+    fresh = not out.exists() or not any(out.iterdir()) or unfinished_run(out)
+    live = LiveLog(out / "evaluations.csv") if fresh else None
+    created = not out.exists()
     t0 = time.perf_counter()
     try:
-        result = train(config, args.seed, progress=None if not args.no_progress else False)
-        write_run(out, result, time.perf_counter() - t0, overwrite=args.overwrite)
+        result = train(
+            config, args.seed, progress=None if not args.no_progress else False, on_evaluation=live
+        )
+        write_run(out, result, time.perf_counter() - t0, overwrite=args.overwrite or fresh)
     except KeyboardInterrupt:
+        if live is not None and created:
+            live.remove()  # the file and the folder it made
+        elif live is not None:
+            live.path.unlink(missing_ok=True)
         raise TrainInterrupted(f"interrupted; nothing was written to {out}") from None
     rr = result.first_goal("round_robin") or result.first_goal("joint")
     reached = (
