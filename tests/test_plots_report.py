@@ -1,5 +1,5 @@
 """Figures and report from result files: a tiny experiment folder trained here, numbers in the
-report recomputed from its CSVs, reproducible figures, the seeded bootstrap band, error cases."""
+report recomputed from its CSVs, reproducible figures, the Student-t band and each seed's curve, error cases."""
 
 from __future__ import annotations
 
@@ -147,32 +147,33 @@ def test_series_are_the_csv_means(experiment):
         assert np.all(series.high >= series.mean - 1e-12)
 
 
-def test_bootstrap_band_seeded_and_degenerate_cases():
+def test_student_t_band_and_degenerate_cases():
     from scipy import stats
 
     values = {100: [1.0], 200: [2.0, 2.0, 2.0], 300: [1.0, 2.0, 4.0], 400: [0.0, 5.0, 6.0]}
     a = plots.mean_and_band(values)
-    b = plots.mean_and_band(values)
-    for field in ("episodes", "mean", "low", "high", "n"):
-        assert np.array_equal(getattr(a, field), getattr(b, field))
     # one seed, or all equal: the line without a band
     assert a.low[0] == a.high[0] == a.mean[0] == 1.0
     assert a.low[1] == a.high[1] == a.mean[1] == 2.0
     assert list(a.n) == [1, 3, 3, 3]
-    # varied points: scipy's percentile interval with default_rng(0), vectorized over points
-    ci = stats.bootstrap(
-        (np.array([[1.0, 2.0, 4.0], [0.0, 5.0, 6.0]]),),
-        np.mean,
-        axis=-1,
-        vectorized=True,
-        method="percentile",
-        rng=np.random.default_rng(0),
-    ).confidence_interval
-    assert np.allclose(a.low[2:], ci.low) and np.allclose(a.high[2:], ci.high)
+    # varied points: mean ± t(0.975, n − 1) · s / √n, as scipy's t interval gives it
+    for i, row in ((2, [1.0, 2.0, 4.0]), (3, [0.0, 5.0, 6.0])):
+        lo, hi = stats.t.interval(0.95, len(row) - 1, loc=np.mean(row), scale=stats.sem(row))
+        assert a.low[i] == pytest.approx(lo) and a.high[i] == pytest.approx(hi)
+    # with 3 seeds it is wider than the seeds' range: t(0.975, 2) = 4.30
+    assert a.low[3] < 0.0 and a.high[3] > 6.0
     assert a.has_band and np.all(a.low[2:] < a.high[2:])
     single = plots.mean_and_band({1: [3.0], 2: [4.0]})
     assert not single.has_band
     assert plots.mean_and_band({}).episodes.size == 0
+
+
+def test_each_seeds_curve_is_kept_for_the_thin_lines():
+    per_run = [{100: 1.0, 200: 2.0}, {100: 3.0, 200: 5.0}, {100: 2.0}]
+    series = plots.aggregate(per_run)
+    assert [list(x) for x, _ in series.seeds] == [[100, 200], [100, 200], [100]]
+    assert [list(y) for _, y in series.seeds] == [[1.0, 2.0], [3.0, 5.0], [2.0]]
+    assert list(series.mean) == [2.0, 3.5] and list(series.n) == [3, 2]
 
 
 def test_colours_fixed_per_learner_and_distinct_per_label():

@@ -19,11 +19,14 @@ Figures, written into ``DIR/figures/`` as PNG and SVG (each atomically: a tempor
 - ``tip_cells.png`` / ``tip_cells.svg`` — tip cells against training episodes (Figs 6–9): one
   panel per n_e, one line per (label, preset); tip cells are counted per run, not per policy.
 
-Each line is the mean over the group's seeds at each evaluation point, with a 95 % bootstrap
-confidence band of that mean (:func:`scipy.stats.bootstrap`, percentile method, 9,999 resamples,
-``np.random.default_rng(0)`` afresh for every line, so a line's band depends on its own data
-only). With one seed, or seeds that all agree at a point, there is no band there, only the line.
-With several evaluation episodes per point (slip > 0), a seed's value at a point is the mean
+Each line is the mean over the group's seeds at each evaluation point, drawn thick, with each
+seed's own curve drawn thin beside it in the same colour and style, and a band: the 95 %
+Student-t confidence interval of that mean, mean ± t(0.975, n − 1) · s / √n, with s the
+seeds' sample standard deviation and n the number of seeds at the point. With the usual 3 seeds
+(t = 4.30) the band says how little 3 seeds pin the mean down; a percentile bootstrap over 3
+values would be the range of 3 of their means, close to [min, max], and claims more than the
+data hold. With one seed, or seeds that all agree at a point, there is no band there, only the
+line. With several evaluation episodes per point (slip > 0), a seed's value at a point is the mean
 over them. Colour = learner label (the same label has the same colour in every figure; the
 paper's learners have fixed colours), line style = policy (round-robin and joint solid, composed
 dashed), marker = preset (paper ●, authors-code ▲); one legend below the panels explains the
@@ -40,7 +43,6 @@ matplotlib is imported inside the drawing functions (no pyplot, no global state:
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -85,8 +87,9 @@ PAPER_FIGURES = {
     ("tip_cells", 500_000): 8,
     ("tip_cells", 1_000_000): 9,
 }
-BOOTSTRAP_RESAMPLES = 9_999
 CONFIDENCE = 0.95
+#: What the bands are, for captions and legends.
+BAND_TEXT = "95 % Student-t interval of the mean"
 #: Salt of SVG element ids (``svg.hashsalt``), so the same files give byte-identical SVGs.
 SVG_HASHSALT = "drrql"
 #: A panel's x axis is logarithmic when its last evaluation episode / its first exceeds this.
@@ -100,13 +103,15 @@ RETURN_BINS = 150
 
 @dataclass(frozen=True)
 class Series:
-    """Mean over seeds at each evaluation point, with its bootstrap band."""
+    """Mean over seeds at each evaluation point, with its Student-t band and the seeds' curves."""
 
     episodes: np.ndarray  # (k,) int64, ascending
     mean: np.ndarray  # (k,) float64
     low: np.ndarray  # (k,) float64; == mean where there is no band
     high: np.ndarray  # (k,) float64
     n: np.ndarray  # (k,) int64, seeds with a value at the point
+    #: each seed's own curve: (episodes, values), in the order of the runs
+    seeds: tuple[tuple[np.ndarray, np.ndarray], ...] = ()
 
     @property
     def has_band(self) -> bool:
@@ -114,12 +119,12 @@ class Series:
 
 
 def mean_and_band(values: dict[int, list[float]]) -> Series:
-    """The mean and the 95 % bootstrap band of the mean at each episode of ``values``.
+    """The mean and the 95 % Student-t confidence interval of the mean at each episode.
 
-    ``values`` maps an evaluation episode to one value per seed. Points with fewer than two
-    values, or all equal, get no band (low = high = mean); the others are bootstrapped together,
-    those with the same number of seeds in one vectorized call, with a fresh
-    ``np.random.default_rng(0)``.
+    ``values`` maps an evaluation episode to one value per seed. The band is mean ± t · s / √n
+    (t the 0.975 quantile of Student's t with n − 1 degrees of freedom, s the sample standard
+    deviation, ddof = 1). Points with fewer than two values, or all equal, get no band
+    (low = high = mean). Deterministic: nothing is drawn.
     """
     episodes = np.array(sorted(values), dtype=np.int64)
     rows = [np.asarray(values[int(e)], dtype=np.float64) for e in episodes]
@@ -130,25 +135,11 @@ def mean_and_band(values: dict[int, list[float]]) -> Series:
     if varied:
         from scipy import stats
 
-        rng = np.random.default_rng(0)
-        for size in sorted({rows[i].size for i in varied}):
-            idx = [i for i in varied if rows[i].size == size]
-            data = np.stack([rows[i] for i in idx])  # (points, seeds)
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                ci = stats.bootstrap(
-                    (data,),
-                    np.mean,
-                    axis=-1,
-                    vectorized=True,
-                    n_resamples=BOOTSTRAP_RESAMPLES,
-                    batch=max(1, min(BOOTSTRAP_RESAMPLES, 2_000_000 // (data.size or 1))),
-                    confidence_level=CONFIDENCE,
-                    method="percentile",
-                    rng=rng,
-                ).confidence_interval
-            low[idx] = np.minimum(np.asarray(ci.low, dtype=np.float64), mean[idx])
-            high[idx] = np.maximum(np.asarray(ci.high, dtype=np.float64), mean[idx])
+        idx = np.array(varied)
+        sd = np.array([rows[i].std(ddof=1) for i in varied])
+        t = stats.t.ppf(0.5 + CONFIDENCE / 2, n[idx] - 1)
+        half = t * sd / np.sqrt(n[idx])
+        low[idx], high[idx] = mean[idx] - half, mean[idx] + half
     return Series(episodes, mean, low, high, n)
 
 
@@ -176,32 +167,43 @@ def tip_cells_series(group: Group, bins: int | None = None, log: bool = False) -
 def aggregate(
     per_run: list[dict[int, float]], bins: int | None = None, log: bool = False
 ) -> Series:
-    """:func:`mean_and_band` over runs of their values per evaluation episode.
+    """:func:`mean_and_band` over runs of their values per evaluation episode, with each run's
+    own curve in ``seeds``.
 
     With ``bins`` and more distinct episodes than that, each run's values are first averaged
     within ``bins`` equal-width bins of episodes (log-spaced when ``log``); a bin sits at the
     rounded mean episode of the evaluation points in it (the same for every run).
     """
     episodes = np.array(sorted(set().union(*per_run)) if per_run else [], dtype=np.int64)
-    if not bins or episodes.size <= bins:
-        values: dict[int, list[float]] = {}
+    runs = per_run
+    if bins and episodes.size > bins:
+        lo, hi = float(episodes[0]), float(episodes[-1])
+        edges = np.geomspace(lo, hi, bins + 1) if log and lo > 0 else np.linspace(lo, hi, bins + 1)
+        which = np.clip(np.searchsorted(edges, episodes, side="right") - 1, 0, bins - 1)
+        centre = {
+            int(b): int(round(float(np.mean(episodes[which == b])))) for b in np.unique(which)
+        }
+        bin_of = {int(e): centre[int(b)] for e, b in zip(episodes, which, strict=True)}
+        runs = []
         for run in per_run:
+            acc: dict[int, list[float]] = {}
             for e, v in run.items():
-                values.setdefault(int(e), []).append(v)
-        return mean_and_band(values)
-    lo, hi = float(episodes[0]), float(episodes[-1])
-    edges = np.geomspace(lo, hi, bins + 1) if log and lo > 0 else np.linspace(lo, hi, bins + 1)
-    which = np.clip(np.searchsorted(edges, episodes, side="right") - 1, 0, bins - 1)
-    centre = {int(b): int(round(float(np.mean(episodes[which == b])))) for b in np.unique(which)}
-    bin_of = {int(e): centre[int(b)] for e, b in zip(episodes, which, strict=True)}
-    binned: dict[int, list[float]] = {}
-    for run in per_run:
-        acc: dict[int, list[float]] = {}
+                acc.setdefault(bin_of[int(e)], []).append(v)
+            runs.append({x: float(np.mean(vs)) for x, vs in acc.items()})
+    values: dict[int, list[float]] = {}
+    for run in runs:
         for e, v in run.items():
-            acc.setdefault(bin_of[int(e)], []).append(v)
-        for x, vs in acc.items():
-            binned.setdefault(x, []).append(float(np.mean(vs)))
-    return mean_and_band(binned)
+            values.setdefault(int(e), []).append(v)
+    series = mean_and_band(values)
+    curves = tuple(
+        (
+            np.array(sorted(run), dtype=np.int64),
+            np.array([run[e] for e in sorted(run)], dtype=np.float64),
+        )
+        for run in runs
+        if run
+    )
+    return Series(series.episodes, series.mean, series.low, series.high, series.n, curves)
 
 
 # --------------------------------------------------------------------------- styles
@@ -293,6 +295,17 @@ def draw_figure(results: Results, name: str) -> Any:
                     used_policies.setdefault(policy, None)
                 # markers on every step-th point (a tenth of the line on a log axis), staggered
                 # per line, so that lines lying on top of each other still show each one's markers
+                if len(series.seeds) > 1:  # each seed thin, under the mean
+                    for seed_x, seed_y in series.seeds:
+                        ax.plot(
+                            seed_x,
+                            seed_y,
+                            color=colour,
+                            linestyle=POLICY_STYLES.get(policy or "", "-"),
+                            linewidth=0.6,
+                            alpha=0.45,
+                            zorder=2.5,
+                        )
                 step = 1 if size < 8 else max(2, size // 10)
                 markevery: Any = (lines % step, step)
                 if log and size >= 8:
@@ -352,8 +365,10 @@ def draw_figure(results: Results, name: str) -> Any:
         seed_text = f"{seeds[0]} seed" + ("s" if seeds[0] > 1 else "")
     else:
         seed_text = f"{seeds[0]}–{seeds[-1]} seeds per line"
+    thin = "; thin lines: each seed" if max(seeds) > 1 else ""
     fig.suptitle(
-        f"{what} — {results.name}: mean over {seed_text}, 95 % bootstrap band", fontsize=12
+        f"{what} — {results.name}: mean over {seed_text}\n(thick lines{thin}; band: {BAND_TEXT})",
+        fontsize=11,
     )
     _legend(fig, Line2D, colours, markers, list(used_policies))
     return fig

@@ -73,9 +73,11 @@ def render_report(
     ]
     captions = {
         "return": "Greedy discounted return against training episodes (paper Figs 4–5); "
-        "mean over seeds with a 95 % bootstrap band; one panel per n_e.",
+        "mean over seeds (thick), each seed thin, band: the 95 % Student-t interval of the "
+        "mean; one panel per n_e.",
         "tip_cells": "Tip cells against training episodes (paper Figs 6–9); mean over seeds "
-        "with a 95 % bootstrap band; one panel per n_e.",
+        "(thick), each seed thin, band: the 95 % Student-t interval of the mean; one panel "
+        "per n_e.",
     }
     if figures:
         for name, rel in figures:
