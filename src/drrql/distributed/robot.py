@@ -83,6 +83,35 @@ class Robot:
             self.load(load_npz(spec["checkpoint"]))
         #: committed versions of this robot's state (the latest two), to roll back to
         self.snapshots = {spec.get("version", 0): self.state()}
+        self.warm_up()
+
+    def warm_up(self) -> None:
+        """Compile (or load from numba's cache) every step on a scratch learner, before saying
+        hello: compiling holds the interpreter, and would silence the heartbeat mid-run."""
+        from ..learners import registry
+
+        row = registry.get(self.config.learner.learner)
+        scratch = row.load()(self.task, self.config.learner, **row.options)
+        arrays, pend, p, i = scratch.arrays(), scratch.pending, self.p, self.index
+        lay, di, verts, new = self.lay, self.disc_index, self.verts.copy(), self.new
+        rng = np.random.default_rng(0)
+        code = int(self.task.encode(self.task.start_positions))
+        row_, action, _ = rk.choose(lay, di, p, i, verts, code, 1.0, rng, arrays, pend, new)
+        rk.own_move_seen(lay, di, p, i, verts, row_, action, 0, code, 0.0, arrays, pend)
+        rk.collect(p, i, 0.0, pend)
+        rk.after_own_move(lay, p, i, verts, code, arrays, pend, new)
+        value = rk.value_message(lay, di, p, i, verts, code, arrays, new)
+        rk.learn_from_value(p, i, row_, action, 0.0, value, arrays)
+        rk.truncation(lay, di, p, verts, code, arrays, pend, new)
+        rk.episode_ends(p, i, i, OK, 0.0, row_, action, arrays, pend)
+        rk.greedy_choice(lay, di, p, i, verts, code, rng, arrays, new)
+        rk.slip_action(0, lay, rng)
+        size = self.buffers_size()
+        message = (np.array([code]), np.ones(1), np.zeros(1, dtype=np.bool_))
+        out = (np.empty(size, dtype=np.int64), np.empty(size), np.empty(size, dtype=np.bool_))
+        rows = np.empty(1, dtype=np.int64)
+        rk.compose_step(self.lay, self.disc, di, p, i, arrays, message, 1, out, rows, new, verts)
+        decode_state_into(code, lay, self.disc, verts)
 
     # ------------------------------------------------------------------ state
 

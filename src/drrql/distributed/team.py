@@ -43,6 +43,9 @@ from .transport import Endpoint
 from .world import world_main
 
 POLL_SECONDS = 0.05
+#: A new member may take this long to import and compile its kernels before it says hello
+#: (the failure detector's timeout applies from then on).
+STARTUP_SECONDS = 600.0
 BACKENDS = ("inline", "processes", "ray")
 #: Learners that have one table per robot, hence a process per robot.
 DISTRIBUTABLE = ("drrql", "drrql-msav", "drrql-comm")
@@ -54,19 +57,23 @@ class DistributedError(RuntimeError):
 
 class RobotFailedError(DistributedError):
     """A robot process died or stopped answering; ``robot`` names it, ``silent`` is how long it
-    had been silent when detected, ``episode`` the training episodes committed before."""
+    had been silent when detected, ``episode`` the local moves committed before."""
 
-    def __init__(self, robot: str, reason: str, silent: float, episode: int) -> None:
+    def __init__(
+        self, robot: str, reason: str, silent: float, episode: int, detected_at: float
+    ) -> None:
         self.robot, self.reason, self.silent, self.episode = robot, reason, silent, episode
+        self.detected_at = detected_at  # time.monotonic() when the failure was detected
         super().__init__(
             f"robot {robot} failed ({reason}; silent {silent:.2f} s) after {episode} committed "
-            "episodes; the run's last checkpoint is kept"
+            "local moves; the run's last checkpoint is kept"
         )
 
 
 class _MemberLostError(Exception):
     def __init__(self, name: str, reason: str, silent: float) -> None:
         self.name, self.reason, self.silent = name, reason, silent
+        self.detected_at = time.monotonic()
 
 
 def check_distributable(config: RunConfig) -> None:
@@ -194,7 +201,7 @@ class Team:
             )
             proc.start()
             self.procs[name] = proc
-        self.last_heard[name] = time.monotonic() + 60.0  # start-up: imports and compilation
+        self.last_heard[name] = time.monotonic() + STARTUP_SECONDS
 
     def _start(self) -> None:
         self._launch(WORLD, world_main, self._spec(WORLD, -1, False))
@@ -309,8 +316,8 @@ class Team:
             self.job += 1
             job = self.job
             everyone = [WORLD, *self.robot_names]
-            start = self._gather_counts()
             try:
+                start = self._gather_counts()
                 self._command(everyone, op, {**args, "job": job})
                 first = args.get("first", 0)
                 self.ep.send(self.robot_names[0], self.ep.make("turn", job, first, 0, baton))
@@ -368,7 +375,7 @@ class Team:
         if not self.restart:
             self.close()
             raise RobotFailedError(
-                failure.name, failure.reason, failure.silent, self.committed_version
+                failure.name, failure.reason, failure.silent, self._moves, failure.detected_at
             )
         self._kill(failure.name)
         name = failure.name
@@ -393,7 +400,7 @@ class Team:
                 "robot": name,
                 "reason": failure.reason,
                 "silent_seconds": round(failure.silent, 3),
-                "committed_episodes": self.committed_version,
+                "committed_version": self.committed_version,
                 "epoch": self.epoch,
             }
         )
@@ -430,15 +437,19 @@ class Team:
     def set_logging(self, members: list[str], on: bool) -> list[tuple[Any, ...]]:
         """Start (``on``) or stop logging every message the members and the coordinator send;
         returns what was logged until now."""
-        self._command(members, "log", on)
-        logged = [row for rows in self._wait_replies(members, "log").values() for row in rows or ()]
+
+        def ask() -> dict[str, Any]:
+            self._command(members, "log", on)
+            return self._wait_replies(members, "log")
+
+        logged = [row for rows in self.robust(ask).values() for row in rows or ()]
         logged += self.ep.log or []
         self.ep.log = [] if on else None
         return logged
 
     def rejected_total(self) -> dict[str, int]:
         """Messages rejected by the receivers' gates so far, by reason."""
-        self._gather_counts()
+        self.robust(self._gather_counts)
         out: dict[str, int] = {}
         for reasons in self.rejected.values():
             for reason, count in reasons.items():
@@ -447,14 +458,30 @@ class Team:
 
     # ------------------------------------------------------------------ state
 
+    def robust(self, action: Callable[[], Any]) -> Any:
+        """Run a coordinator operation to its end, replacing failed robots when restarting
+        (else :class:`RobotFailedError`)."""
+        while True:
+            try:
+                return action()
+            except _MemberLostError as failure:
+                self._recover(failure)
+
     def gather(self) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]:
         """Every robot's own arrays and the environment's record."""
-        self._command([WORLD, *self.robot_names], "state", None)
-        replies = self._wait_replies([WORLD, *self.robot_names], "state")
+
+        def ask() -> dict[str, Any]:
+            self._command([WORLD, *self.robot_names], "state", None)
+            return self._wait_replies([WORLD, *self.robot_names], "state")
+
+        replies = self.robust(ask)
         return {r: replies[r] for r in self.robot_names}, replies[WORLD]
 
     def load(self, arrays: dict[str, np.ndarray]) -> None:
         """Give every robot its own part of a learner's arrays (and the environment its record)."""
+        self.robust(lambda: self._load(arrays))
+
+    def _load(self, arrays: dict[str, np.ndarray]) -> None:
         for k, name in enumerate(self.robot_names):
             self._command([name], "load", own_arrays(arrays, k))
         self._command(

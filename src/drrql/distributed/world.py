@@ -50,7 +50,20 @@ class World:
         self.running = True
         self.moves: list[list[int]] = []  # an evaluation episode's executed actions
 
+    def warm_up(self) -> None:
+        """Compile (or load from numba's cache) every step before saying hello."""
+        tip_seen, counters = self.tip_seen.copy(), self.counters.copy()
+        verts, new = self.verts.copy(), self.new
+        for training in (True, False):
+            rk.world_start(self.start, verts, self.lay, tip_seen, counters, training)
+            rk.world_local_move(
+                self.lay, self.disc_index, verts, new, 0, 4, 0, training, tip_seen, counters
+            )
+        rk.world_joint_move(self.lay, self.disc_index, verts, new, np.full(self.n, 4))
+        rk.accumulate(0.0, 1.0, 0.0, rk.joint_discount(0.9, self.n))
+
     def run(self) -> None:
+        self.warm_up()
         self.reply("hello", (self.ep.address, os.getpid()))
         heartbeat_thread(self.ep, COORDINATOR, self.spec["heartbeat"])
         while self.running:

@@ -1,0 +1,232 @@
+"""The distributed learner: one process per robot (docs/distributed.md).
+
+Equivalence with the inline run (tables, vetoes, evaluations, tip cells byte for byte), the
+messages counted, the gate's rejections, the agreement, failure detection and restart.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from drrql.config import RunConfig
+from drrql.distributed import RobotFailedError, Team, train_distributed
+from drrql.distributed.messages import Gate, Msg, baton_of, state_of
+from drrql.errors import ConfigError
+from drrql.protocol import train
+from drrql.results import write_run
+
+RUN_FILES = ("tables.npz", "evaluations.csv", "tip_cells.csv")
+
+
+def small(learner: str, **fields: Any) -> RunConfig:
+    """A short run: a few hundred local moves per batch, evaluations every 10 episodes."""
+    over = {"learner": learner, "episodes": 30, "eval_every": 10, "eval_start": 10}
+    over.update({"max_cycles": 40, **fields})
+    return RunConfig.from_overrides(over)
+
+
+def inline_files(config: RunConfig, seed: int, out: Path) -> dict[str, bytes]:
+    write_run(out, train(config, seed), 0.0)
+    return {name: (out / name).read_bytes() for name in RUN_FILES}
+
+
+def team_files(result: Any, extra: dict[str, Any], out: Path) -> dict[str, bytes]:
+    write_run(out, result, 0.0, extra=extra)
+    return {name: (out / name).read_bytes() for name in RUN_FILES}
+
+
+# --------------------------------------------------------------------------- units
+
+
+def test_gate_rejects_duplicate_late_and_out_of_turn() -> None:
+    gate = Gate()
+    obs = Msg("observation", "env", 3, 0, 5, 1, None)
+    assert gate.offer(obs, "env")
+    assert not gate.offer(obs._replace(seq=2), "env")  # the same step again
+    assert gate.take("observation", 3, 0, 5, "env") == obs
+    assert not gate.offer(Msg("observation", "env", 3, 0, 4, 3, None), "env")  # passed already
+    assert not gate.offer(Msg("turn", "R3", 3, 0, 6, 1, None), "R2")  # R2's to send
+    assert not gate.offer(Msg("observation", "env", 2, 9, 9, 4, None), "env")  # an older job
+    assert gate.rejected == {"duplicate": 1, "late": 2, "out_of_turn": 1}
+    assert gate.offer(Msg("observation", "env", 3, 0, 6, 5, None), "env")  # the next step
+
+
+def test_baton_carries_the_stream_exactly() -> None:
+    rng = np.random.default_rng(7)
+    rng.random(3)
+    copy = np.random.Generator(np.random.PCG64())
+    copy.bit_generator.state = state_of(baton_of(rng.bit_generator.state))
+    assert copy.random() == rng.random()
+
+
+def test_centralized_is_refused() -> None:
+    with pytest.raises(ConfigError, match="one table for all robots"):
+        Team(small("centralized"))
+
+
+# --------------------------------------------------------------------------- equivalence
+
+
+@pytest.fixture(scope="module")
+def msav_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """drrql-msav with slip and traces: inline and processes."""
+    config = small("drrql-msav", slip=0.1, lam=0.5, max_traces=20)
+    root = tmp_path_factory.mktemp("msav")
+    want = inline_files(config, 5, root / "inline")
+    result, extra = train_distributed(config, 5, agents="processes")
+    return {"want": want, "got": team_files(result, extra, root / "team"), "extra": extra,
+            "result": result, "config": config}  # fmt: skip
+
+
+def test_processes_equal_inline_msav(msav_run: dict[str, Any]) -> None:
+    for name in RUN_FILES:
+        assert msav_run["got"][name] == msav_run["want"][name], name
+
+
+def test_robots_hold_only_their_own_tables(msav_run: dict[str, Any]) -> None:
+    assert msav_run["result"].learner.foreign_rows() == 0
+
+
+def test_manifest_counts_messages_per_local_move(msav_run: dict[str, Any]) -> None:
+    extra = msav_run["extra"]
+    assert extra["agreed_order"] == ["R1", "R2", "R3", "R4"]
+    training = extra["messages"]["training"]
+    moves = training["local_moves"]
+    assert moves == msav_run["result"].local_moves
+    assert training["messages"]["action"] == moves
+    assert training["messages"]["observation"] == 4 * moves  # one broadcast to 4 robots
+    assert "value" not in training["messages"]  # communication-free: no value messages
+    # one hand-over per move but the episode's last, plus one per job from the coordinator
+    assert moves - training["episodes"] <= training["messages"]["turn"] <= moves + 3
+    composed = extra["messages"]["composed_evaluation"]
+    assert composed["compose_messages_per_joint_action"] == 3.0  # N − 1
+    assert composed["bytes_per_episode"] > 0
+
+
+@pytest.mark.parametrize(
+    ("learner", "fields"),
+    [
+        ("drrql", {}),
+        ("drrql-comm", {"slip": 0.2, "exploration": "epsilon", "tie_break": "random"}),
+    ],
+)
+@pytest.mark.slow
+def test_processes_equal_inline(tmp_path: Path, learner: str, fields: dict[str, Any]) -> None:
+    config = small(learner, **fields)
+    want = inline_files(config, 2, tmp_path / "inline")
+    result, extra = train_distributed(config, 2, agents="processes")
+    assert team_files(result, extra, tmp_path / "team") == want
+    if learner == "drrql-comm":
+        training = extra["messages"]["training"]
+        assert 0 < training["value_messages_per_local_move"] < 1.0  # none after a terminal move
+
+
+@pytest.mark.slow
+def test_authors_code_preset_equal_inline(tmp_path: Path) -> None:
+    config = RunConfig.from_overrides(
+        {"learner": "drrql", "episodes": 30, "eval_every": 10, "eval_start": 10, "max_cycles": 40},
+        preset="authors-code",
+    )
+    want = inline_files(config, 1, tmp_path / "inline")
+    result, extra = train_distributed(config, 1, agents="processes")
+    assert team_files(result, extra, tmp_path / "team") == want
+
+
+@pytest.mark.slow
+def test_ray_equal_inline(tmp_path: Path) -> None:
+    """Ray actors (a local instance, 2 CPUs): about a minute on 2 cores."""
+    ray = pytest.importorskip("ray")
+    config = small("drrql-msav", episodes=20, max_cycles=30)
+    want = inline_files(config, 4, tmp_path / "inline")
+    try:
+        result, extra = train_distributed(config, 4, agents="ray")
+    finally:
+        ray.shutdown()
+    assert team_files(result, extra, tmp_path / "team") == want
+    assert extra["agents"] == "ray"
+
+
+# --------------------------------------------------------------------------- faults
+
+
+def killer(robot: str, at_job: int, sig: int, delay: float = 0.15) -> tuple[Any, dict[str, float]]:
+    """An ``on_job`` hook that sends ``sig`` to ``robot`` ``delay`` s into job ``at_job``."""
+    when: dict[str, float] = {}
+
+    def hook(team: Team, job: int) -> None:
+        if job != at_job or when:
+            return
+
+        def fire() -> None:
+            time.sleep(delay)
+            when["t"] = time.monotonic()
+            os.kill(team.pids[robot], sig)
+
+        when["armed"] = 1.0
+        threading.Thread(target=fire, daemon=True).start()
+
+    return hook, when
+
+
+@pytest.mark.slow
+def test_killed_robot_stops_the_run_and_keeps_the_checkpoint(tmp_path: Path) -> None:
+    config = small("drrql-msav", episodes=40)
+    checkpoint = tmp_path / "run.checkpoint.npz"
+    hook, when = killer("R2", at_job=8, sig=signal.SIGKILL)
+    with pytest.raises(RobotFailedError, match="R2") as info:
+        train_distributed(
+            config, 3, timeout=1.0, on_job=hook, checkpoint=checkpoint, checkpoint_every=10
+        )
+    detected = info.value.detected_at - when["t"]
+    assert detected < 1.0 + 0.5  # the bound: timeout + poll, with slack for a loaded machine
+    assert info.value.robot == "R2"
+    assert checkpoint.exists()  # the last checkpoint stays; the same call resumes from it
+    want = inline_files(config, 3, tmp_path / "inline")
+    result, extra = train_distributed(config, 3, checkpoint=checkpoint, checkpoint_every=10)
+    assert team_files(result, extra, tmp_path / "resumed") == want
+
+
+def test_killed_robot_is_restarted_and_the_run_ends_as_uninterrupted(tmp_path: Path) -> None:
+    config = small("drrql-msav", slip=0.1)
+    want = inline_files(config, 6, tmp_path / "inline")
+    hook, when = killer("R3", at_job=4, sig=signal.SIGKILL)
+    result, extra = train_distributed(config, 6, restart=True, timeout=1.0, on_job=hook)
+    assert when.get("t")
+    assert team_files(result, extra, tmp_path / "team") == want
+    restarts = extra["messages"]["faults"]["restarts"]
+    assert [r["robot"] for r in restarts] == ["R3"]
+    # the order was agreed again with the replaced robot's new incarnation
+    rounds = extra["agreement"]["rounds"]
+    assert len(rounds) == 2 and rounds[1]["order"] == ["R1", "R2", "R3", "R4"]
+    assert ["R3", 1] in rounds[1]["members"] and ["R3", 0] in rounds[0]["members"]
+
+
+@pytest.mark.slow
+def test_stopped_robot_is_treated_as_dead(tmp_path: Path) -> None:
+    config = small("drrql")
+    want = inline_files(config, 8, tmp_path / "inline")
+    hook, when = killer("R1", at_job=2, sig=signal.SIGSTOP)
+    result, extra = train_distributed(config, 8, restart=True, timeout=1.0, on_job=hook)
+    restarts = extra["messages"]["faults"]["restarts"]
+    assert restarts[0]["robot"] == "R1" and restarts[0]["reason"] == "no heartbeat"
+    assert 1.0 <= restarts[0]["silent_seconds"] < 1.0 + 0.5
+    assert team_files(result, extra, tmp_path / "team") == want
+
+
+@pytest.mark.slow
+def test_duplicate_late_and_out_of_turn_messages_are_rejected(tmp_path: Path) -> None:
+    config = small("drrql-msav", episodes=20)
+    want = inline_files(config, 9, tmp_path / "inline")
+    plan = {"every": 7, "duplicate": True, "out_of_turn": True, "late": True}
+    result, extra = train_distributed(config, 9, faults={"R2": plan})
+    assert team_files(result, extra, tmp_path / "team") == want
+    rejected = extra["messages"]["faults"]["rejected"]
+    assert rejected["duplicate"] > 0 and rejected["out_of_turn"] > 0 and rejected["late"] > 0
