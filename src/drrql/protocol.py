@@ -55,6 +55,9 @@ class RunResult:
     tip_cells: list[tuple[int, int]] = field(default_factory=list)  # (episode, count)
     local_moves: int = 0
     train_seconds: float = 0.0
+    #: training seconds done at each evaluation point (episode -> seconds): a timing, like
+    #: ``train_seconds``; the time to the first greedy goal is read off it
+    train_seconds_at: dict[int, float] = field(default_factory=dict)
     compile_seconds: float = 0.0
     eval_seconds: float = 0.0
     first_train_goal: int = -1  # first training episode (1-based count) whose tip reached the goal
@@ -224,6 +227,7 @@ def train(
                             )
                         )
                 result.tip_cells.append((stop, learner.tip_cells))
+                result.train_seconds_at[stop] = result.train_seconds
                 result.eval_seconds += time.perf_counter() - t0
                 if bar is not None:
                     bar.set_postfix(tip_cells=learner.tip_cells, states=learner.visited_states())
@@ -311,6 +315,7 @@ def save_checkpoint(
         "evaluations": [vars(e) for e in result.evaluations],
         "tip_cells": result.tip_cells,
         "train_seconds": result.train_seconds,
+        "train_seconds_at": [[e, s] for e, s in result.train_seconds_at.items()],
         "eval_seconds": result.eval_seconds,
         "arrays": {name: _array_digest(a) for name, a in arrays.items()},
     }
@@ -370,6 +375,7 @@ def load_checkpoint(
         result.evaluations = [Evaluation(**e) for e in meta["evaluations"]]
         result.tip_cells = [(int(t[0]), int(t[1])) for t in meta["tip_cells"]]
         result.train_seconds = float(meta["train_seconds"])
+        result.train_seconds_at = {int(e): float(t) for e, t in meta.get("train_seconds_at", [])}
         result.eval_seconds = float(meta["eval_seconds"])
     except Exception as err:
         raise CheckpointError(where, f"cannot be restored ({type(err).__name__}: {err})") from None

@@ -48,6 +48,7 @@ EVALUATION_COLUMNS = ("episode", "policy", "return", "outcome", "length", "cycle
 TIMING_KEYS = (
     "wall_seconds",
     "train_seconds",
+    "train_seconds_at_points",
     "compile_seconds",
     "eval_seconds",
     "peak_memory_mb",
@@ -196,6 +197,7 @@ def manifest_of(
         "allocated_bytes": learner.nbytes(),
         "wall_seconds": wall_seconds,
         "train_seconds": result.train_seconds,
+        "train_seconds_at_points": {str(e): t for e, t in result.train_seconds_at.items()},
         "compile_seconds": result.compile_seconds,
         "eval_seconds": result.eval_seconds,
         "peak_memory_mb": peak_memory_mb(),
@@ -429,7 +431,10 @@ def verify_run(run_dir: Path | str, expect: dict[str, Any] | None = None) -> dic
         raise bad("manifest.json", "its contents do not match their SHA-256 (edited or corrupted)")
     for key in TIMING_KEYS:
         value = manifest.get(key)
-        if value is not None and not (_is_number(value) or key == "written_at"):
+        if key == "train_seconds_at_points" and value is not None:
+            if not isinstance(value, dict) or not all(map(_is_number, value.values())):
+                raise bad("manifest.json", f"{key} = {value!r} is not a table of numbers")
+        elif value is not None and not (_is_number(value) or key == "written_at"):
             raise bad("manifest.json", f"{key} = {value!r} is not a number")
     files = manifest.get("files")
     if not isinstance(files, dict) or sorted(files) != sorted(RUN_FILES):
