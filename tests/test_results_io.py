@@ -13,6 +13,7 @@ import pytest
 
 from drrql import results
 from drrql.cli import main
+from drrql.errors import ConfigError
 from drrql.results import RunIntegrityError, load
 from drrql.sweep import load_experiment, run_experiment
 
@@ -264,3 +265,68 @@ def test_train_writes_its_live_log_into_out_and_a_stopped_one_is_replaced(tmp_pa
     assert main([*argv, "eval_every=200", "eval_start=200"]) == 2  # a finished run is kept
     assert "use --overwrite" in capsys.readouterr().err
     assert (out / "manifest.json").read_bytes() == before
+
+
+# --------------------------------------------------------------------------- TensorBoard
+
+
+def read_scalars(logdir: Path) -> dict[str, dict[int, float]]:
+    """Every scalar of the event files under ``logdir``: tag → step → value (the last written;
+    TFRecord framing read by hand: length, its CRC, the event, its CRC)."""
+    import struct
+
+    from tensorboardX.proto import event_pb2
+
+    scalars: dict[str, dict[int, float]] = {}
+    for path in sorted(logdir.rglob("events.out.tfevents.*")):
+        data = path.read_bytes()
+        at = 0
+        while at + 12 <= len(data):
+            (length,) = struct.unpack("<Q", data[at : at + 8])
+            event = event_pb2.Event.FromString(data[at + 12 : at + 12 + length])
+            at += 12 + length + 4
+            for value in event.summary.value:
+                scalars.setdefault(value.tag, {})[event.step] = value.simple_value
+    return scalars
+
+
+def test_train_tensorboard_logs_every_point(tmp_path):
+    pytest.importorskip("tensorboardX")
+    out, logdir = tmp_path / "run", tmp_path / "tb"
+    argv = ["train", "--episodes", "600", "--out", str(out), "--tensorboard", str(logdir)]
+    assert main([*argv, "--no-progress", *TINY_ARGS, "eval_every=200", "eval_start=200"]) == 0
+    scalars = read_scalars(logdir)
+    assert set(scalars) == {
+        f"{p}/{k}" for p in ("round_robin", "composed") for k in ("return", "goal_rate", "length")
+    } | {"tip_cells"}
+    rows = results.read_evaluations(out)
+    for r in rows:
+        assert scalars[f"{r['policy']}/return"][r["episode"]] == pytest.approx(r["return"])
+        assert scalars[f"{r['policy']}/length"][r["episode"]] == r["length"]
+    assert scalars["tip_cells"] == {e: c for e, c in results.read_tip_cells(out)}
+
+
+def test_sweep_tensorboard_logs_each_run_in_its_own_folder(tmp_path):
+    pytest.importorskip("tensorboardX")
+    experiment, _ = tiny_spec(tmp_path)
+    logdir = tmp_path / "tb"
+    run_experiment(
+        experiment, tmp_path / "out", workers=1, progress=False, echo=quiet, tensorboard=logdir
+    )
+    assert sorted(p.name for p in logdir.iterdir()) == sorted(r.run_id for r in experiment.runs)
+    team = read_scalars(logdir / "team__paper__ne600__s0")
+    assert sorted(team["joint/return"]) == [200, 400, 600]
+
+
+def test_tensorboard_without_a_writer_says_what_to_install(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "tensorboardX", None)
+    monkeypatch.setitem(sys.modules, "torch", None)
+    out = tmp_path / "run"
+    argv = ["train", "--episodes", "200", "--out", str(out), "--tensorboard", str(tmp_path / "tb")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "tensorboardX" in err and "drrql[tensorboard]" in err
+    assert not out.exists() and not (tmp_path / "tb").exists()
+    experiment, _ = tiny_spec(tmp_path)
+    with pytest.raises(ConfigError, match="tensorboard"):
+        run_experiment(experiment, tmp_path / "x", echo=quiet, tensorboard=tmp_path / "tb")

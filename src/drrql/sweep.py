@@ -364,14 +364,18 @@ def run_one(
     checkpoint_every: int | None = DEFAULT_CHECKPOINT_EVERY,
     should_stop: Callable[[], bool] | None = None,
     stop_file: str | None = None,
+    tensorboard: str | None = None,
 ) -> dict[str, Any]:
     """Run one spec into ``out_dir/runs/<run_id>`` (resuming its checkpoint); returns its summary.
 
     ``should_stop`` (a callable) or ``stop_file`` (a path whose existence asks to stop) make
     the run save a checkpoint and return early, with ``status`` "stopped" (or "not started").
+    ``tensorboard``: a folder; the run's evaluations are also logged to ``<it>/<run_id>``
+    (:class:`drrql.tblog.TensorBoardLog`).
     """
     from .protocol import remove_checkpoint, train
     from .results import LiveLog, write_run
+    from .tblog import chain
 
     def stop() -> bool:
         return bool(
@@ -388,19 +392,26 @@ def run_one(
     notes: list[str] = []
     live = LiveLog(live_path(out, spec.run_id))
     live.open()
+    board = None
+    if tensorboard is not None:
+        from .tblog import TensorBoardLog
+
+        board = TensorBoardLog(Path(tensorboard) / spec.run_id)
     t0 = time.perf_counter()
     try:
         result = train(
             spec.config(),
             spec.seed,
             progress=False,
-            on_evaluation=live,
+            on_evaluation=chain(live, board),
             checkpoint=checkpoint,
             checkpoint_every=checkpoint_spacing(checkpoint_every, spec.episodes),
             should_stop=stop,
             on_event=notes.append,
         )
     except TrainingStoppedError as stopped:
+        if board is not None:
+            board.close()
         return {
             "run_id": spec.run_id,
             "status": "stopped",
@@ -420,6 +431,8 @@ def run_one(
     write_run(target, result, time.perf_counter() - t0, overwrite=True, extra=extra)
     remove_checkpoint(checkpoint)
     live.remove()
+    if board is not None:
+        board.close()
     firsts = {
         p: (e.episode if (e := result.first_goal(p)) else None)
         for p in ("round_robin", "composed", "joint")
@@ -543,8 +556,12 @@ def run_experiment(
     checkpoint_every: int | None = DEFAULT_CHECKPOINT_EVERY,
     progress: bool | None = None,
     echo: Any = print,
+    tensorboard: str | Path | None = None,
 ) -> list[dict[str, Any]]:
     """Run every unfinished run of ``experiment`` into ``out_dir`` (see the module docstring).
+
+    ``tensorboard``: a folder; each run's evaluations are also logged to ``<it>/<run_id>`` for
+    TensorBoard (needs tensorboardX or torch: ``pip install 'drrql[tensorboard]'``).
 
     Returns the summaries of the runs done now. Raises :class:`drrql.errors.ConfigError` before
     any work for a bad argument or ``--out``, :class:`drrql.errors.SweepInterruptedError` after
@@ -569,6 +586,15 @@ def run_experiment(
         )
     if not experiment.runs:
         raise ConfigError("experiment", f"{experiment.name} has no runs")
+    board = None
+    if tensorboard is not None:
+        from .tblog import summary_writer_class
+
+        try:
+            summary_writer_class()
+        except ImportError as err:
+            raise ConfigError("tensorboard", str(err)) from None
+        board = str(Path(tensorboard).resolve())
     out = Path(out_dir)
     text = experiment.to_json()
     _check_out(out, text)
@@ -584,8 +610,9 @@ def run_experiment(
             f"{len(todo)} to go" + (f"; {estimate_text(todo, lanes)}" if todo else "")
         )
         summaries = _run_todo(
-            experiment, out, todo, backend, workers, address, checkpoint_every, progress, echo
-        )
+            experiment, out, todo, backend, workers, address, checkpoint_every, progress, echo,
+            board,
+        )  # fmt: skip
     return summaries
 
 
@@ -692,6 +719,7 @@ def _run_todo(
     checkpoint_every: int | None,
     progress: bool | None,
     echo: Any,
+    tensorboard: str | None = None,
 ) -> list[dict[str, Any]]:
     total = len(experiment.runs)
     bar = _bar(total, total - len(todo), experiment.name, progress) if todo else None
@@ -729,17 +757,20 @@ def _run_todo(
                 experiment.name,
                 workers,
                 address,
-                checkpoint_every,
+                (checkpoint_every, tensorboard),
                 finished,
                 signals,
                 say,
             )
         elif in_process:
-            killed = _run_here(todo, out, experiment.name, checkpoint_every, finished, signals, say)
+            killed = _run_here(
+                todo, out, experiment.name, (checkpoint_every, tensorboard), finished, signals, say
+            )
         else:
             killed = _run_on_pool(
-                todo, out, experiment.name, lanes, checkpoint_every, finished, signals, say
-            )
+                todo, out, experiment.name, lanes, (checkpoint_every, tensorboard), finished,
+                signals, say,
+            )  # fmt: skip
     finally:
         signals.restore()
         if bar is not None:
@@ -767,8 +798,10 @@ def _run_todo(
     return summaries
 
 
-def _run_here(todo, out, name, checkpoint_every, finished, signals, say) -> bool:
-    """Every run in this process, one after the other; returns whether it was ended at once."""
+def _run_here(todo, out, name, options, finished, signals, say) -> bool:
+    """Every run in this process, one after the other; returns whether it was ended at once.
+    ``options``: (checkpoint_every, tensorboard) of :func:`run_one`."""
+    checkpoint_every, tensorboard = options
     asked = [False]
 
     def should_stop() -> bool:
@@ -781,7 +814,10 @@ def _run_here(todo, out, name, checkpoint_every, finished, signals, say) -> bool
         if signals.count:
             break
         try:
-            summary = run_one(spec, str(out), name, checkpoint_every, should_stop=should_stop)
+            summary = run_one(
+                spec, str(out), name, checkpoint_every, should_stop=should_stop,
+                tensorboard=tensorboard,
+            )  # fmt: skip
         except KeyboardInterrupt:
             finished({"run_id": spec.run_id, "status": "killed"})
             return True
@@ -795,13 +831,14 @@ def _error_text(err: BaseException) -> str:
     return f"{type(err).__name__}: {err}"
 
 
-def _pool_worker(conn: Any, out: str, name: str, checkpoint_every: int | None) -> None:
+def _pool_worker(conn: Any, out: str, name: str, options: tuple[int | None, str | None]) -> None:
     """A pool worker: runs the specs its pipe brings, one at a time, and sends back summaries.
 
     It ignores SIGINT (the sweep coordinates: a "stop" message asks the running run to save a
     checkpoint and stop) and takes SIGTERM, or the sweep's end of the pipe closing, as "stop".
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    checkpoint_every, tensorboard = options
     flag = [False]
 
     def on_term(signum: int, frame: Any) -> None:
@@ -826,7 +863,9 @@ def _pool_worker(conn: Any, out: str, name: str, checkpoint_every: int | None) -
         if not isinstance(msg, RunSpec):
             return
         try:
-            summary = run_one(msg, out, name, checkpoint_every, should_stop=should_stop)
+            summary = run_one(
+                msg, out, name, checkpoint_every, should_stop=should_stop, tensorboard=tensorboard
+            )
         except Exception as err:
             summary = {"run_id": msg.run_id, "status": "failed", "error": _error_text(err)}
         try:
@@ -838,11 +877,11 @@ def _pool_worker(conn: Any, out: str, name: str, checkpoint_every: int | None) -
 
 
 class _Worker:
-    def __init__(self, ctx: Any, out: Path, name: str, checkpoint_every: int | None) -> None:
+    def __init__(self, ctx: Any, out: Path, name: str, options: Any) -> None:
         self.conn, child = ctx.Pipe(duplex=True)
         with _ignoring_signals():
             self.proc = ctx.Process(
-                target=_pool_worker, args=(child, str(out), name, checkpoint_every), daemon=True
+                target=_pool_worker, args=(child, str(out), name, options), daemon=True
             )
             self.proc.start()
         child.close()
@@ -860,7 +899,7 @@ class _Worker:
             self.proc.kill()
 
 
-def _run_on_pool(todo, out, name, lanes, checkpoint_every, finished, signals, say) -> bool:
+def _run_on_pool(todo, out, name, lanes, options, finished, signals, say) -> bool:
     """Every run on ``lanes`` spawned worker processes, handed out one at a time; returns
     whether the workers were ended at once (a second signal)."""
     import multiprocessing as mp
@@ -869,7 +908,7 @@ def _run_on_pool(todo, out, name, lanes, checkpoint_every, finished, signals, sa
 
     context = mp.get_context("spawn")  # no forked numba or thread state
     queue = deque(todo)
-    pool = [_Worker(context, out, name, checkpoint_every) for _ in range(min(lanes, len(todo)))]
+    pool = [_Worker(context, out, name, options) for _ in range(min(lanes, len(todo)))]
     seen = 0
     stopping = killed = False
     try:
@@ -886,7 +925,7 @@ def _run_on_pool(todo, out, name, lanes, checkpoint_every, finished, signals, sa
                 if stopping or not queue:
                     break
                 pool = [w for w in pool if w.proc.is_alive()] or [
-                    _Worker(context, out, name, checkpoint_every)
+                    _Worker(context, out, name, options)
                 ]
                 continue
             ready = wait([w.conn for w in busy] + [w.proc.sentinel for w in busy], timeout=0.1)
@@ -914,7 +953,7 @@ def _run_on_pool(todo, out, name, lanes, checkpoint_every, finished, signals, sa
                 w.proc.join()
                 w.conn.close()
                 if queue and not stopping:
-                    pool.append(_Worker(context, out, name, checkpoint_every))
+                    pool.append(_Worker(context, out, name, options))
             if signals.count > seen:
                 if seen == 0:
                     stopping = True
@@ -947,9 +986,8 @@ def _run_on_pool(todo, out, name, lanes, checkpoint_every, finished, signals, sa
     return killed
 
 
-def _run_on_ray(
-    todo, out, name, workers, address, checkpoint_every, finished, signals, say
-) -> bool:
+def _run_on_ray(todo, out, name, workers, address, options, finished, signals, say) -> bool:
+    checkpoint_every, tensorboard = options
     try:
         import ray
     except ImportError:
@@ -973,7 +1011,9 @@ def _run_on_ray(
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(run_one)
         pending = {
-            remote.remote(spec, str(out.resolve()), name, checkpoint_every, None, stop_file): spec
+            remote.remote(
+                spec, str(out.resolve()), name, checkpoint_every, None, stop_file, tensorboard
+            ): spec
             for spec in todo
         }
         seen = 0

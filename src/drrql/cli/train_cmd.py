@@ -95,6 +95,13 @@ def add_train_command(subparsers: Any) -> None:
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
+        "--tensorboard",
+        metavar="LOGDIR",
+        type=path_text,
+        help="also log every evaluation point for TensorBoard (return, goal rate, length per "
+        "policy; tip cells) into LOGDIR; needs pip install 'drrql[tensorboard]'",
+    )
+    p.add_argument(
         "--task",
         choices=("grid", "geds"),
         default="grid",
@@ -146,10 +153,21 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     from ..protocol import train
     from ..results import LiveLog, unfinished_run, write_run
+    from ..tblog import chain
 
     config = run_config_from_args(args)
     out = Path(args.out)
     check_train_out(out, args.overwrite)
+    board = None
+    if getattr(args, "tensorboard", None):
+        if getattr(args, "task", "grid") == "geds":
+            raise CliError("--tensorboard: grid runs only (not with --task geds)")
+        from ..tblog import TensorBoardLog
+
+        try:
+            board = TensorBoardLog(args.tensorboard)
+        except ImportError as err:
+            raise CliError(str(err)) from None
     if getattr(args, "task", "grid") == "geds":
         return _cmd_train_geds(args, config, out)
     if getattr(args, "init_from", None):
@@ -164,7 +182,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     try:
         result = train(
-            config, args.seed, progress=None if not args.no_progress else False, on_evaluation=live
+            config,
+            args.seed,
+            progress=None if not args.no_progress else False,
+            on_evaluation=chain(live, board),
         )
         write_run(out, result, time.perf_counter() - t0, overwrite=args.overwrite or fresh)
     except KeyboardInterrupt:
@@ -173,6 +194,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         elif live is not None:
             live.path.unlink(missing_ok=True)
         raise TrainInterrupted(f"interrupted; nothing was written to {out}") from None
+    finally:
+        if board is not None:
+            board.close()
     rr = result.first_goal("round_robin") or result.first_goal("joint")
     reached = (
         f"greedy policy first reached the goal at episode {rr.episode}"
