@@ -11,10 +11,11 @@ against the inline run. Recorded per case:
 - compose messages per composed joint action (the paper: O(N); measured N − 1) and all
   messages per joint action;
 - bytes per training episode;
-- throughput: local moves per second inline and with processes (training time only, after
-  start-up), the slowdown, and the time per message.
+- ``throughput`` (N = 4, drrql-msav, ``--throughput-episodes`` episodes): local moves per
+  second inline (the best of three runs) and with processes (and ``--ray``: Ray actors),
+  training time only, after start-up; the slowdown and the time per message sent.
 
-``--ray`` adds the N = 4 communication-free case on Ray actors. A ping-pong between two
+A ping-pong between two
 endpoints measures the transport's one-way latency, which bounds a local move from below: a
 move is three messages in sequence (action → environment, observation → robots, turn → next).
 
@@ -86,12 +87,36 @@ def case(learner: str, n: int, episodes: int, cycles: int, agents: str) -> dict[
         "bytes_per_training_episode": training["bytes_per_episode"],
         "compose_messages_per_joint_action": composed["compose_messages_per_joint_action"],
         "messages_per_joint_action": composed["per_joint_action"],
-        "inline_local_moves_per_s": round(moves / inline.train_seconds, 1),
-        "team_local_moves_per_s": round(moves / result.train_seconds, 1),
-        "slowdown": round(result.train_seconds / inline.train_seconds, 1),
-        "microseconds_per_message": round(1e6 * result.train_seconds / sent, 1),
+        "messages_sent_in_training": sent,
+        "train_seconds": round(result.train_seconds, 3),
         "team_wall_seconds_with_start_up": round(wall, 2),
     }
+    return out
+
+
+def throughput(episodes: int, cycles: int, backends: list[str]) -> dict[str, Any]:
+    """Local moves per second of N = 4 drrql-msav: inline (best of 3) and each backend."""
+    config = line_config("drrql-msav", 4, episodes, cycles)
+    runs = [train(config, 0) for _ in range(3)]
+    inline = min(r.train_seconds for r in runs)
+    moves = runs[0].local_moves
+    out: dict[str, Any] = {
+        "robots": 4,
+        "episodes": episodes,
+        "local_moves": moves,
+        "inline_local_moves_per_s": round(moves / inline, 1),
+    }
+    for agents in backends:
+        one = case("drrql-msav", 4, episodes, cycles, agents)
+        seconds = one["train_seconds"]
+        out[agents] = {
+            "identical_to_inline": one["identical_to_inline"],
+            "local_moves_per_s": round(moves / seconds, 1),
+            "slowdown": round(seconds / inline, 1),
+            "microseconds_per_local_move": round(1e6 * seconds / moves, 1),
+            "microseconds_per_message": round(1e6 * seconds / one["messages_sent_in_training"], 1),
+            "wall_seconds_with_start_up": one["team_wall_seconds_with_start_up"],
+        }
     return out
 
 
@@ -133,7 +158,8 @@ def main() -> None:
     ap.add_argument("--max-n", type=int, default=6)
     ap.add_argument("--episodes", type=int, default=60)
     ap.add_argument("--cycles", type=int, default=100)
-    ap.add_argument("--ray", action="store_true", help="add the N = 4 case on Ray actors")
+    ap.add_argument("--throughput-episodes", type=int, default=400)
+    ap.add_argument("--ray", action="store_true", help="measure Ray actors' throughput too")
     ap.add_argument("--out", help="write the JSON here (default: print it)")
     args = ap.parse_args()
     cases = []
@@ -141,20 +167,22 @@ def main() -> None:
         for learner in ("drrql-msav", "drrql-comm"):
             cases.append(case(learner, n, args.episodes, args.cycles, "processes"))
             print(json.dumps(cases[-1]), flush=True)
-    if args.ray:
-        import ray
+    backends = ["processes", "ray"] if args.ray else ["processes"]
+    try:
+        speed = throughput(args.throughput_episodes, args.cycles, backends)
+    finally:
+        if args.ray:
+            import ray
 
-        try:
-            cases.append(case("drrql-msav", 4, args.episodes, args.cycles, "ray"))
-        finally:
             ray.shutdown()
-        print(json.dumps(cases[-1]), flush=True)
+    print(json.dumps(speed), flush=True)
     report = {
         "machine": f"{platform.system()} {platform.machine()} ({os.cpu_count()} cores)",
         "python": platform.python_version(),
         "episodes": args.episodes,
         "max_cycles": args.cycles,
         "transport": ping_pong(),
+        "throughput": speed,
         "cases": cases,
     }
     text = json.dumps(report, indent=2) + "\n"

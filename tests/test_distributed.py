@@ -6,6 +6,7 @@ messages counted, the gate's rejections, the agreement, failure detection and re
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import threading
@@ -230,3 +231,46 @@ def test_duplicate_late_and_out_of_turn_messages_are_rejected(tmp_path: Path) ->
     assert team_files(result, extra, tmp_path / "team") == want
     rejected = extra["messages"]["faults"]["rejected"]
     assert rejected["duplicate"] > 0 and rejected["out_of_turn"] > 0 and rejected["late"] > 0
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def test_deploy_composes_by_messages_and_matches_the_last_evaluation(tmp_path: Path) -> None:
+    from drrql.cli import main
+    from drrql.results import read_evaluations
+
+    config = small("drrql-msav", episodes=20)
+    write_run(tmp_path / "run", train(config, 2), 0.0)
+    assert main(["deploy", str(tmp_path / "run"), "--out", str(tmp_path / "demo")]) == 0
+    summary = json.loads((tmp_path / "demo" / "deploy.json").read_text())
+    last = [e for e in read_evaluations(tmp_path / "run") if e["policy"] == "composed"][-1]
+    assert (summary["outcome"], summary["joint_steps"]) == (last["outcome"], last["length"])
+    assert summary["compose_per_joint_action"] == 3.0
+    rows = (tmp_path / "demo" / "messages.csv").read_text().splitlines()
+    assert rows[0] == "time_s,src,dst,kind,episode,step,bytes"
+    assert sum(",compose," in r for r in rows) == 3 * summary["joint_steps"]
+    assert (tmp_path / "demo" / "episode.gif").read_bytes()[:6] == b"GIF89a"
+
+
+@pytest.mark.slow
+def test_train_command_with_processes_and_restart(tmp_path: Path) -> None:
+    from drrql.cli import main
+
+    base = ["train", "--learner", "drrql", "--episodes", "20", "--no-progress", "--seed", "1"]
+    fields = ["eval_every=10", "eval_start=10", "max_cycles=40"]
+    assert main([*base, "--out", str(tmp_path / "inline"), *fields]) == 0
+    team = ["--agents", "processes", "--restart", "--out", str(tmp_path / "team")]
+    assert main([*base, *team, *fields]) == 0
+    for name in RUN_FILES:
+        assert (tmp_path / "team" / name).read_bytes() == (tmp_path / "inline" / name).read_bytes()
+    manifest = json.loads((tmp_path / "team" / "manifest.json").read_text())
+    assert manifest["agents"] == "processes" and manifest["agreed_order"] == [
+        "R1",
+        "R2",
+        "R3",
+        "R4",
+    ]
+    assert not list(tmp_path.glob(".team.*"))  # checkpoint and robots' files removed
+    assert main([*base, "--learner", "centralized", "--agents", "processes", "--out",
+                 str(tmp_path / "c"), *fields]) == 2  # fmt: skip

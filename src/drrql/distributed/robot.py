@@ -14,7 +14,9 @@ baton lets each robot draw exactly its own part of it (docs/distributed.md).
 
 from __future__ import annotations
 
+import faulthandler
 import os
+import signal
 import time
 from typing import Any
 
@@ -506,6 +508,7 @@ class Robot:
 
 def robot_main(spec: dict[str, Any]) -> None:
     """Entry point of a robot process (``multiprocessing`` target or Ray actor method)."""
+    faulthandler.register(signal.SIGUSR1)  # kill -USR1 PID: print its threads' stacks
     robot = Robot(spec)
     try:
         robot.run()

@@ -46,6 +46,8 @@ POLL_SECONDS = 0.05
 #: A new member may take this long to import and compile its kernels before it says hello
 #: (the failure detector's timeout applies from then on).
 STARTUP_SECONDS = 600.0
+#: The longest a command's reply may take while every member is alive (a job's end included).
+REPLY_SECONDS = 3600.0
 BACKENDS = ("inline", "processes", "ray")
 #: Learners that have one table per robot, hence a process per robot.
 DISTRIBUTABLE = ("drrql", "drrql-msav", "drrql-comm")
@@ -125,6 +127,7 @@ class Team:
         self.ray_address = address
         self.incarnation = {robot_name(k): 0 for k in range(self.n)}
         self.procs: dict[str, Any] = {}
+        self.runs: dict[str, Any] = {}  # ray: each member's running main loop
         self.pids: dict[str, int] = {}
         self.addresses: dict[str, Any] = {}
         self.last_heard: dict[str, float] = {}
@@ -191,7 +194,7 @@ class Team:
     ) -> None:
         if self.agents == "ray":
             actor = _ray_actor().options(num_cpus=0).remote()
-            actor.run.remote(target, spec)
+            self.runs[name] = actor.run.remote(target, spec)
             self.procs[name] = actor
         else:
             import multiprocessing as mp
@@ -284,15 +287,26 @@ class Team:
     def _check(self) -> None:
         now = time.monotonic()
         for name, proc in self.procs.items():
-            exited = self.agents == "processes" and proc.exitcode is not None
+            exited = self._exited(name, proc)
             silent = now - self.last_heard.get(name, now)
-            if exited or silent > self.timeout:
-                reason = f"exited with code {proc.exitcode}" if exited else "no heartbeat"
+            if exited is not None or silent > self.timeout:
+                reason = exited or "no heartbeat"
                 self.detections.append(max(0.0, silent))
                 raise _MemberLostError(name, reason, max(0.0, silent))
 
+    def _exited(self, name: str, proc: Any) -> str | None:
+        """Why a member's process is known to have ended, or None."""
+        if self.agents == "processes":
+            return None if proc.exitcode is None else f"exited with code {proc.exitcode}"
+        import ray
+
+        done, _ = ray.wait([self.runs[name]], timeout=0)
+        return "its actor ended" if done else None
+
     def _wait_replies(self, targets: list[str], op: str, startup: bool = False) -> dict[str, Any]:
-        deadline = time.monotonic() + (300.0 if startup else 600.0)
+        deadline = time.monotonic() + (
+            300.0 if startup else float(os.environ.get("DRRQL_WAIT", 600.0))
+        )
         while any((name, op) not in self.replies for name in targets):
             try:
                 self._poll()

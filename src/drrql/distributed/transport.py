@@ -26,10 +26,20 @@ Address = Any  # a Unix socket path (str) or a (host, port) pair
 CONNECT_TRIES = 25
 
 
+def node_address() -> tuple[str, int]:
+    """A TCP address on this machine's address in its Ray cluster (any free port)."""
+    import ray
+
+    return (ray.util.get_node_ip_address(), 0)
+
+
 class Endpoint:
-    """One process's mailbox: listens on ``address``; :meth:`send` and :meth:`recv`."""
+    """One process's mailbox: listens on ``address`` (``"tcp"``: :func:`node_address`);
+    :meth:`send` and :meth:`recv`."""
 
     def __init__(self, name: str, address: Address, authkey: bytes) -> None:
+        if address == "tcp":
+            address = node_address()
         self.name = name
         self.authkey = authkey
         family = "AF_UNIX" if isinstance(address, str) else "AF_INET"

@@ -9,7 +9,9 @@ learns the turn order from the robots' agreement; it never sets it.
 
 from __future__ import annotations
 
+import faulthandler
 import os
+import signal
 from typing import Any
 
 import numpy as np
@@ -199,6 +201,7 @@ class World:
 
 def world_main(spec: dict[str, Any]) -> None:
     """Entry point of the environment process."""
+    faulthandler.register(signal.SIGUSR1)  # kill -USR1 PID: print its threads' stacks
     world = World(spec)
     try:
         world.run()
