@@ -231,11 +231,19 @@ def test_a_stopped_sweep_keeps_its_live_log_and_the_resumed_run_ends_identical(s
     with open(live, "ab") as fh:  # as a kill in the middle of a write would leave it
         fh.write(b"400,round_robin,0.1")
     assert results.read_live_evaluations(live) == logged  # the cut line is not read
+    with pytest.raises(results.ResultsFolderError, match="no finished run yet"):
+        load(out)
+    running = load(out, live=True)  # the runs still training, as far as they got
+    assert set(running["run_id"]) == {spec.run_id} and not running["finished"].any()
+    assert running["episode"].tolist() == [r["episode"] for r in logged]
+    assert running["tip_cells"].isna().all() and set(running["alpha"]) == {0.1}
+    assert len(running.attrs["missing"]) == len(experiment.runs) - 1
     run_experiment(experiment, out, workers=1, progress=False, echo=quiet, checkpoint_every=200)
     for run in experiment.runs:
         done = out / "runs" / run.run_id / "evaluations.csv"
         assert done.read_bytes() == (sweep / "runs" / run.run_id / "evaluations.csv").read_bytes()
     assert not (out / "live").exists() and not (out / "checkpoints").exists()
+    assert load(out, live=True)["finished"].all()
 
 
 def test_a_live_log_of_another_config_is_replaced(tmp_path):

@@ -672,6 +672,7 @@ TABLE_COLUMNS = (
     "preset",
     "n_e",
     "seed",
+    "finished",
     "episode",
     "policy",
     "return",
@@ -691,7 +692,7 @@ def _cell_value(value: Any) -> Any:
     return value
 
 
-def run_rows(run: Run, experiment: str | None) -> list[dict[str, Any]]:
+def run_rows(run: Run, experiment: str | None, finished: bool = True) -> list[dict[str, Any]]:
     """The table rows of one run: one per (evaluation, policy), see :func:`load`."""
     config = run.manifest.get("config", {})
     fields: dict[str, Any] = {}
@@ -708,6 +709,7 @@ def run_rows(run: Run, experiment: str | None) -> list[dict[str, Any]]:
         "preset": run.preset,
         "n_e": run.episodes,
         "seed": run.seed,
+        "finished": finished,
     }
     return [
         {
@@ -725,7 +727,33 @@ def run_rows(run: Run, experiment: str | None) -> list[dict[str, Any]]:
     ]
 
 
-def load(path: Path | str) -> Any:
+def _live_runs(directory: Path, run_ids: tuple[str, ...]) -> list[Run]:
+    """The runs of an experiment folder among ``run_ids`` that have a live log
+    (``live/<run_id>/evaluations.csv``), read as far as they got (no tip cells)."""
+    from .sweep import RunSpec, live_path
+
+    spec = json.loads((directory / "experiment.json").read_text(encoding="utf-8"))
+    entries = {e["run_id"]: e for e in spec["runs"] if isinstance(e, dict) and "run_id" in e}
+    out = []
+    for run_id in run_ids:
+        path = live_path(directory, run_id)
+        if run_id not in entries or not path.is_file():
+            continue
+        try:
+            run_spec = RunSpec(**entries[run_id])
+            config = run_spec.config().to_dict()
+            rows = read_live_evaluations(path)
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            raise ResultsFolderError(f"{path}: not a readable live log ({err})") from None
+        manifest = {"config": json.loads(json.dumps(config)), "seed": run_spec.seed}
+        out.append(
+            Run(run_id, path.parent, manifest, rows, [], run_spec.label, run_spec.preset,
+                run_spec.learner, run_spec.episodes, run_spec.seed)
+        )  # fmt: skip
+    return out
+
+
+def load(path: Path | str, *, live: bool = False) -> Any:
     """A results folder as a tidy :class:`pandas.DataFrame`: one row per (run, evaluation
     episode, policy).
 
@@ -744,15 +772,33 @@ def load(path: Path | str) -> Any:
     ``max_segment`` …; cells and lists such as ``start`` as JSON text). Runs listed in
     ``experiment.json`` but not finished are left out and named in ``df.attrs["missing"]``.
 
+    ``live=True`` (experiment folders): the runs still training, or stopped, are read too, as
+    far as their live logs go (``live/<run_id>/evaluations.csv``, see :class:`LiveLog`), with
+    ``finished`` False and no ``tip_cells``; their config is the one ``experiment.json``
+    gives them. ``df.attrs["missing"]`` then names the runs with neither a folder nor a log.
+
     Example: ``load("runs/quick").groupby(["learner", "preset", "policy"])["return"].mean()``.
     """
     try:
         import pandas as pd
     except ImportError:  # pragma: no cover - pandas is a dependency
         raise ImportError("drrql.results.load needs pandas: pip install pandas") from None
-    results = load_results(path)
+    directory = Path(path)
+    try:
+        results = load_results(directory)
+    except ResultsFolderError as err:
+        if not (live and folder_kind(directory) == "experiment" and "no finished run" in str(err)):
+            raise
+        spec = json.loads((directory / "experiment.json").read_text(encoding="utf-8"))
+        listed = tuple(e["run_id"] for e in spec["runs"])
+        results = Results(directory, "experiment", str(spec.get("name", "")), "", (), listed)
     experiment = results.name if results.kind == "experiment" else None
     rows = [row for run in results.runs for row in run_rows(run, experiment)]
+    missing = list(results.missing)
+    if live and results.kind == "experiment":
+        running = _live_runs(directory, results.missing)
+        rows += [row for run in running for row in run_rows(run, experiment, finished=False)]
+        missing = [m for m in missing if m not in {r.run_id for r in running}]
     frame = pd.DataFrame.from_records(rows)
     if frame.empty:
         frame = pd.DataFrame(columns=list(TABLE_COLUMNS))
@@ -760,7 +806,8 @@ def load(path: Path | str) -> Any:
         frame[column] = frame[column].astype("int64")
     frame["return"] = frame["return"].astype("float64")
     frame["tip_cells"] = frame["tip_cells"].astype("Int64")  # missing where none was recorded
-    frame.attrs["missing"] = list(results.missing)
+    frame["finished"] = frame["finished"].astype("bool")
+    frame.attrs["missing"] = missing
     frame.attrs["kind"] = results.kind
     return frame
 

@@ -14,8 +14,8 @@ examples:
   drrql export runs/a --out a.csv               a single run folder, to a file of your choice
 
 One row per (run, evaluation episode, policy): experiment, run_id, label, learner, preset, n_e,
-seed, episode, policy, return, outcome, length, cycles, tip_cells, then every task and learner
-field of the run's config. The same table in Python: drrql.results.load(DIR).
+seed, finished, episode, policy, return, outcome, length, cycles, tip_cells, then every task and
+learner field of the run's config. The same table in Python: drrql.results.load(DIR).
 """
 
 
@@ -46,6 +46,12 @@ def add_export_command(subparsers: Any) -> None:
         type=path_text,
         help="the file to write (default: DIR/results.csv or DIR/results.parquet)",
     )
+    p.add_argument(
+        "--live",
+        action="store_true",
+        help="also the runs still training (an experiment's live logs), as far as they got; "
+        "column finished tells them apart",
+    )
     p.set_defaults(func=cmd_export)
 
 
@@ -74,7 +80,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     if problem:
         raise CliError(f"--out: {out} cannot be written: {problem}")
     try:
-        frame = load(directory)
+        frame = load(directory, live=args.live)
         written = export(directory, args.format, out, frame=frame)
     except ResultsFolderError as err:
         raise CliError(str(err)) from None
