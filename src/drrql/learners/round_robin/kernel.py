@@ -42,10 +42,11 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from ...constants import GOAL, N_ACTIONS, OK
-from ...explore import greedy, is_greedy, max_allowed, schedule, select
+from ...constants import ACTION_DELTAS, GOAL, N_ACTIONS, OK
+from ...explore import SOFTMAX, greedy, is_greedy, max_allowed, schedule, select
 from ...rules import (
     copy_vertices,
+    decode_state_into,
     encode_state,
     local_move_into,
     obstacle_flags,
@@ -53,7 +54,7 @@ from ...rules import (
     slip_action,
     valid_local_move_into,
 )
-from ...tables import find_or_insert, find_row
+from ...tables import find_or_insert, find_row, prefetch_key, prefetch_row
 from ...vetoes import ALL_ACTIONS, allowed_actions, record
 from ..base import FIRST_TRAIN_GOAL, LOCAL_MOVES, TRAIN_GOALS, mark_tip
 
@@ -61,6 +62,9 @@ COMMUNICATION_FREE, COMMUNICATING, CENTRALIZED = 0, 1, 2
 #: drrql-plus: every robot's own table holds every robot's nodes, keyed by state · N + robot.
 REPLICATED = 3
 UTS_CODE = -2  # model: the move ended in an undesired terminal state
+#: flags of a row whose obstacle flags are not computed yet (no vetoes: they are filled in when
+#: the tables are saved, :func:`fill_flags`; a row's flags are a function of its key).
+FLAGS_LATER = -1
 
 
 class RRParams(NamedTuple):
@@ -92,12 +96,12 @@ class RRParams(NamedTuple):
 class RRArrays(NamedTuple):
     """Every array of a D-RR-QL-family learner (owners = N robots, or 1 when centralized)."""
 
-    keys: np.ndarray  # (owners, slots) int64 hash index of state codes
-    rowmap: np.ndarray  # (owners, slots) int64 row of each slot
+    keys: np.ndarray  # (owners, D^N) int32 direct index (row + 1), or (owners, slots) int64 hash
+    rowmap: np.ndarray  # (owners, 0) when direct, else (owners, slots) int64 row of each slot
     size: np.ndarray  # (owners,) int64 rows used
     q: np.ndarray  # (owners, rows, 5) float64
     flags: np.ndarray  # (owners, rows) int8 obstacle flags of the row's robot in its state
-    model_next: np.ndarray  # (owners, rows, 5, K) int64 next-state codes (−1 empty, UTS_CODE)
+    model_next: np.ndarray  # (owners, rows, 5, K) int32 (int64 past 2^31 keys) next-state codes
     model_count: np.ndarray  # (owners, rows, 5, K) int32
     model_reward: np.ndarray  # (owners, rows, 5, K) float32
     veto_fails: np.ndarray  # (N, keys, 5) int32, see drrql.vetoes
@@ -121,6 +125,11 @@ class Pending(NamedTuple):
     after_row: np.ndarray  # (N,) int64 goal_bootstrap: row of the state after its own last move
 
 
+def new_buffers(start: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Scratch vertex arrays for :func:`train_episodes` (it allocates nothing itself)."""
+    return np.empty_like(start), np.empty_like(start), np.empty_like(start)
+
+
 def new_pending(n: int) -> Pending:
     """Open cycles for n robots, all closed."""
     return Pending(
@@ -142,7 +151,7 @@ def key_of(variant, code, robot, n):
     return code * n + robot if variant in (CENTRALIZED, REPLICATED) else code
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def td_update(q, owner, row, action, target, p, trace_pair, trace_e, trace_len):
     """Q ← Q + α δ e over the owner's traces (just the pair itself when λ = 0)."""
     delta = target - q[owner, row, action]
@@ -176,7 +185,7 @@ def td_update(q, owner, row, action, target, p, trace_pair, trace_e, trace_len):
         trace_e[owner, k] *= p.trace_decay
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def record_model(model_next, model_count, model_reward, owner, row, action, next_code, reward):
     """Count the transition (row, action) → next_code in the learned model."""
     for k in range(model_next.shape[3]):
@@ -204,6 +213,38 @@ def row_of(keys, rowmap, size, flags, variant, verts, code, robot, lay, scratch)
 
 
 @njit(cache=True, inline="always")
+def new_row(keys, rowmap, size, flags, p, verts, code, robot, lay, scratch):
+    """:func:`row_of` for the grid kernel: without vetoes the flags of a new row are left for
+    later (:data:`FLAGS_LATER`), as nothing reads them while training."""
+    owner = owner_of(p.variant, robot)
+    row, inserted = find_or_insert(
+        keys, rowmap, size, owner, key_of(p.variant, code, robot, lay.n_robots)
+    )
+    if inserted and p.vetoes:
+        flags[owner, row] = obstacle_flags(verts, robot, lay, scratch, True)
+    return row
+
+
+@njit(cache=True)
+def fill_flags(keys, flags, variant, owner, lay, disc):
+    """Compute the flags of every row of ``owner`` marked :data:`FLAGS_LATER` (``keys`` in row
+    order, ``flags`` the owner's (rows,) part)."""
+    n = lay.n_robots
+    verts = np.empty((n + 1, 2), dtype=np.int64)
+    scratch = np.empty_like(verts)
+    for row in range(keys.shape[0]):
+        if flags[row] != FLAGS_LATER:
+            continue
+        key = keys[row]
+        robot = owner
+        if variant in (CENTRALIZED, REPLICATED):
+            robot = key % n
+            key //= n
+        decode_state_into(key, lay, disc, verts)
+        flags[row] = obstacle_flags(verts, robot, lay, scratch, True)
+
+
+@njit(cache=True, inline="always")
 def safe_actions(
     veto_fails, veto_tries, veto_base, veto_noisy, p, verts, robot, flags, lay, disc_index
 ):
@@ -217,6 +258,64 @@ def safe_actions(
 
 
 # --------------------------------------------------------------------------- per-move steps
+
+
+@njit(cache=True, inline="always")
+def row_max(q, owner, row, allowed):
+    """:func:`drrql.explore.max_allowed` of ``q[owner, row]``, without making the view (a view
+    costs two atomic reference counts)."""
+    best = -np.inf
+    for a in range(N_ACTIONS):
+        if allowed >> a & 1 and q[owner, row, a] > best:
+            best = q[owner, row, a]
+    return best
+
+
+@njit(cache=True, inline="always")
+def _weight(q, owner, row, a, allowed, top, tau):
+    return np.exp((q[owner, row, a] - top) / tau) if allowed >> a & 1 else 0.0
+
+
+@njit(cache=True, inline="always")
+def choose(q, owner, row, allowed, p, temperature, rng):
+    """:func:`drrql.explore.select` on ``q[owner, row]``: the same Soft-Max, each weight
+    computed once instead of twice (the same arithmetic in the same order, so the same draws
+    and choices); ε-greedy through ``select``."""
+    if p.exploration != SOFTMAX:
+        return select(q[owner, row], allowed, p.exploration, temperature, rng, p.lowest_ties)
+    top = row_max(q, owner, row, allowed)
+    w0 = _weight(q, owner, row, 0, allowed, top, temperature)
+    w1 = _weight(q, owner, row, 1, allowed, top, temperature)
+    w2 = _weight(q, owner, row, 2, allowed, top, temperature)
+    w3 = _weight(q, owner, row, 3, allowed, top, temperature)
+    w4 = _weight(q, owner, row, 4, allowed, top, temperature)
+    u = rng.random() * ((((w0 + w1) + w2) + w3) + w4)  # 0 + w0 = w0: the loop's sum
+    last = 0
+    if allowed & 1:
+        u -= w0
+        if u < 0.0:
+            return 0
+    if allowed >> 1 & 1:
+        last = 1
+        u -= w1
+        if u < 0.0:
+            return 1
+    if allowed >> 2 & 1:
+        last = 2
+        u -= w2
+        if u < 0.0:
+            return 2
+    if allowed >> 3 & 1:
+        last = 3
+        u -= w3
+        if u < 0.0:
+            return 3
+    if allowed >> 4 & 1:
+        last = 4
+        u -= w4
+        if u < 0.0:
+            return 4
+    return last  # rounding: u landed on the total
 
 
 @njit(cache=True, inline="always")
@@ -241,7 +340,7 @@ def close_cycles_at_end(outcome, q, pend, p, trace_pair, trace_e, trace_len):
             continue
         target = pend.ret[j]
         if outcome == GOAL and p.goal_bootstrap and pend.after_row[j] >= 0:
-            target += p.gamma * q[j, pend.after_row[j]].max()
+            target += p.gamma * row_max(q, j, pend.after_row[j], ALL_ACTIONS)
         td_update(q, j, pend.row[j], pend.action[j], target, p, trace_pair, trace_e, trace_len)
 
 
@@ -255,9 +354,14 @@ def note_goal(episode, counters):
 # --------------------------------------------------------------------------- training
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def train_episode(lay, disc_index, start, p, episode, rng, arrays, pend, buffers):
-    """One training episode of the D-RR-QL family (see the module docstring)."""
+    """One training episode of the D-RR-QL family (see the module docstring).
+
+    Compiled without numba's reference counting (``_nrt=False``: it allocates nothing): every
+    array view and every array handed to an inlined helper would otherwise cost two atomic
+    operations, which serialize the memory accesses — most of a move's time.
+    """
     verts, new, scratch = buffers
     n = lay.n_robots
     variant = p.variant
@@ -273,23 +377,38 @@ def train_episode(lay, disc_index, start, p, episode, rng, arrays, pend, buffers
     for t in range(lay.max_cycles * n):
         i = t % n
         owner = owner_of(variant, i)
-        row = row_of(
-            arrays.keys, arrays.rowmap, arrays.size, flags, variant, verts, code, i, lay, scratch
+        row = new_row(
+            arrays.keys, arrays.rowmap, arrays.size, flags, p, verts, code, i, lay, scratch
         )
         allowed = safe_actions(
             arrays.veto_fails, arrays.veto_tries, arrays.veto_base, arrays.veto_noisy, p, verts, i,
-            flags[owner, row], lay, disc_index,
+            flags[owner, row] if p.vetoes else 0, lay, disc_index,
         )  # fmt: skip
         if variant == COMMUNICATION_FREE and pend.row[i] >= 0:  # robot i's cycle closes: Eq. 12
-            target = pend.ret[i] + p.bootstrap_discount * max_allowed(q[owner, row], allowed)
+            target = pend.ret[i] + p.bootstrap_discount * row_max(q, owner, row, allowed)
             td_update(
                 q, owner, pend.row[i], pend.action[i], target, p, trace_pair, trace_e, trace_len
             )
-        action = select(q[owner, row], allowed, p.exploration, temperature, rng, p.lowest_ties)
+        action = choose(q, owner, row, allowed, p, temperature, rng)
         if p.lam > 0.0 and p.watkins and not is_greedy(q[owner, row], allowed, action):
             trace_len[owner] = 0
         executed = slip_action(action, lay, rng)
+        # the state code the move leads to unless it violates something; its index entry for the
+        # next robot starts loading while the rules are checked (speed only)
+        copy_vertices(verts, new)
+        new[i + 1, 0] += ACTION_DELTAS[executed, 0]
+        new[i + 1, 1] += ACTION_DELTAS[executed, 1]
+        reached = encode_state(new, lay, disc_index)
+        j = (t + 1) % n
+        prefetch_key(
+            arrays.keys, arrays.rowmap, owner_of(variant, j), key_of(variant, reached, j, n)
+        )
         outcome, bits = valid_local_move_into(verts, i, executed, lay, new)
+        if bits == 0:  # the next robot's row (if it has one) starts loading too (speed only)
+            o_ahead = owner_of(variant, j)
+            ahead = find_row(arrays.keys, arrays.rowmap, o_ahead, key_of(variant, reached, j, n))
+            if ahead >= 0:
+                prefetch_row(q, o_ahead, ahead, q.strides[1])
         reward = reward_of(outcome, bits, lay)
         arrays.counters[LOCAL_MOVES] += 1
         if p.vetoes:
@@ -297,7 +416,7 @@ def train_episode(lay, disc_index, start, p, episode, rng, arrays, pend, buffers
                 arrays.veto_fails, arrays.veto_tries, arrays.veto_base, i, verts, flags[owner, row], lay,
                 disc_index, action, bits,
             )  # fmt: skip
-        next_code = UTS_CODE if bits else encode_state(new, lay, disc_index)
+        next_code = UTS_CODE if bits else reached  # encode_state(new): the same positions
         record_model(
             arrays.model_next,
             arrays.model_count,
@@ -324,31 +443,13 @@ def train_episode(lay, disc_index, start, p, episode, rng, arrays, pend, buffers
             return
         if variant == COMMUNICATION_FREE:
             if p.goal_bootstrap:
-                pend.after_row[i] = row_of(
-                    arrays.keys,
-                    arrays.rowmap,
-                    arrays.size,
-                    flags,
-                    variant,
-                    new,
-                    next_code,
-                    i,
-                    lay,
+                pend.after_row[i] = new_row(
+                    arrays.keys, arrays.rowmap, arrays.size, flags, p, new, next_code, i, lay,
                     scratch,
-                )
+                )  # fmt: skip
         else:  # one-step target with the next robot's max (the message, or the shared table)
-            j = (t + 1) % n
-            row_next = row_of(
-                arrays.keys,
-                arrays.rowmap,
-                arrays.size,
-                flags,
-                variant,
-                new,
-                next_code,
-                j,
-                lay,
-                scratch,
+            row_next = new_row(
+                arrays.keys, arrays.rowmap, arrays.size, flags, p, new, next_code, j, lay, scratch
             )
             o_next = owner_of(variant, j)
             allowed_next = safe_actions(
@@ -362,8 +463,8 @@ def train_episode(lay, disc_index, start, p, episode, rng, arrays, pend, buffers
         code = next_code
         mark_tip(verts, lay, arrays.tip_seen, arrays.counters)
     if variant == COMMUNICATION_FREE and pend.row[0] >= 0:  # truncation: robot 1's cycle is whole
-        row = row_of(
-            arrays.keys, arrays.rowmap, arrays.size, flags, variant, verts, code, 0, lay, scratch
+        row = new_row(
+            arrays.keys, arrays.rowmap, arrays.size, flags, p, verts, code, 0, lay, scratch
         )
         allowed = safe_actions(
             arrays.veto_fails,
@@ -381,18 +482,23 @@ def train_episode(lay, disc_index, start, p, episode, rng, arrays, pend, buffers
         td_update(q, 0, pend.row[0], pend.action[0], target, p, trace_pair, trace_e, trace_len)
 
 
-@njit(cache=True)
-def train_episodes(lay, disc_index, start, p, first_episode, last_episode, rng, arrays, pend):
+@njit(cache=True, _nrt=False)
+def train_episodes(
+    lay, disc_index, start, p, first_episode, last_episode, rng, arrays, pend, buffers
+):
     """Train episodes first_episode … last_episode − 1; returns the next episode to run.
 
-    Stops early (returning the episode it stopped before) when the tables may not hold another
+    ``buffers``: three scratch vertex arrays shaped like ``start`` (:func:`new_buffers`). Stops
+    early (returning the episode it stopped before) when the tables may not hold another
     episode's new rows: the caller grows them and calls again.
     """
     row_capacity = min(arrays.q.shape[1], arrays.keys.shape[1] // 2)
     headroom = lay.max_cycles * lay.n_robots + 2
-    buffers = (np.empty_like(start), np.empty_like(start), np.empty_like(start))
     for episode in range(first_episode, last_episode):
-        if arrays.size.max() + headroom > row_capacity:
+        largest = 0
+        for owner in range(arrays.size.shape[0]):
+            largest = max(largest, arrays.size[owner])
+        if largest + headroom > row_capacity:
             return episode
         train_episode(lay, disc_index, start, p, episode, rng, arrays, pend, buffers)
     return last_episode

@@ -17,16 +17,19 @@ import numpy as np
 
 from ...constants import N_ACTIONS
 from ...explore import EPSILON_GREEDY, SOFTMAX
-from ...tables import SparseTable
+from ...tables import RowTable
 from ...vetoes import check_key_layout, key_layout, new_vetoes
 from ..base import TrainingRecord
 from .kernel import (
     CENTRALIZED,
     COMMUNICATING,
     COMMUNICATION_FREE,
+    FLAGS_LATER,
     RRArrays,
     RRParams,
     evaluate_round_robin,
+    fill_flags,
+    new_buffers,
     new_pending,
     train_episodes,
 )
@@ -82,9 +85,10 @@ class RoundRobinLearner(TrainingRecord):
     modules, traces, the learned model and the tip-cell record."""
 
     POLICIES: tuple[str, ...] = ("round_robin", "composed")
-    #: tables.npz format: 2 saves the veto key layout (version 1 files still load).
-    FORMAT_VERSION = 2
-    READABLE_VERSIONS = (1, 2)
+    #: tables.npz format: 2 saves the veto key layout; 3 saves the model's next-state codes as
+    #: int32 when every key fits (versions 1 and 2 still load).
+    FORMAT_VERSION = 3
+    READABLE_VERSIONS = (1, 2, 3)
 
     def __init__(self, task: Any, cfg: Any, variant: str | None = None, rows: int = 4096) -> None:
         """``variant``: the registry row's option (default: the config's learner's)."""
@@ -94,16 +98,22 @@ class RoundRobinLearner(TrainingRecord):
         n = task.n_robots
         owners = 1 if self.params.variant == CENTRALIZED else n
         k = self.params.model_slots
-        self.table = SparseTable(
+        key_space = task.n_offsets**n * (n if self.params.variant == CENTRALIZED else 1)
+        code_type = "int32" if key_space < 2**31 - 1 else "int64"
+        # Without vetoes the obstacle flags are never read while training: rows get them when
+        # the tables are saved (FLAGS_LATER marks a row that has none yet).
+        self.table = RowTable(
             owners,
             {
                 "q": ((N_ACTIONS,), "float64", 0.0),
-                "flags": ((), "int8", 0),
-                "model_next": ((N_ACTIONS, k), "int64", -1),
+                "model_next": ((N_ACTIONS, k), code_type, -1),
                 "model_count": ((N_ACTIONS, k), "int32", 0),
                 "model_reward": ((N_ACTIONS, k), "float32", 0.0),
+                "flags": ((), "int8", 0 if self.params.vetoes else FLAGS_LATER),
             },
             rows=rows,
+            key_space=key_space,
+            groups=[("model_next", "model_count", "model_reward")],
         )
         self.vetoes = new_vetoes(task)
         self.veto_noisy = np.zeros(n, dtype=np.bool_)  # the threshold rule ignores it
@@ -111,6 +121,7 @@ class RoundRobinLearner(TrainingRecord):
         self.trace_e = np.zeros((owners, cfg.max_traces))
         self.trace_len = np.zeros(owners, dtype=np.int64)
         self.pending = new_pending(n)
+        self._buffers = new_buffers(task.start_vertices)
         self._new_record(task)
 
     def arrays(self) -> RRArrays:
@@ -131,7 +142,7 @@ class RoundRobinLearner(TrainingRecord):
             self.table.reserve(headroom)
             episode = train_episodes(
                 task.layout, task.disc_index, task.start_vertices, self.params, episode,
-                last_episode, rng, self.arrays(), self.pending,
+                last_episode, rng, self.arrays(), self.pending, self._buffers,
             )  # fmt: skip
 
     def evaluate_round_robin(
@@ -183,8 +194,20 @@ class RoundRobinLearner(TrainingRecord):
 
     # ------------------------------------------------------------------ save / load
 
+    def complete_flags(self) -> None:
+        """Give every row its obstacle flags (rows inserted without vetoes have none yet)."""
+        task, t = self.task, self.table
+        for owner in range(t.owners):
+            n = int(t.size[owner])
+            if n and (t["flags"][owner, :n] == FLAGS_LATER).any():
+                fill_flags(
+                    t.visited_keys(owner), t["flags"][owner, :n], self.params.variant, owner,
+                    task.layout, task.disc,
+                )  # fmt: skip
+
     def state_arrays(self) -> dict[str, np.ndarray]:
         """Every array of the learner, each robot's (owner's) part under its own prefix."""
+        self.complete_flags()
         out: dict[str, np.ndarray] = {"format_version": np.array(self.FORMAT_VERSION)}
         for owner in range(self.table.owners):
             out.update(self.table.owner_arrays(owner, prefix=f"owner{owner}."))
@@ -209,6 +232,9 @@ class RoundRobinLearner(TrainingRecord):
             )
         check_key_layout(self.task, arrays)
         for owner in range(self.table.owners):
+            next_codes = np.asarray(arrays[f"owner{owner}.model_next"])
+            if next_codes.size and next_codes.max() > np.iinfo(self.table["model_next"].dtype).max:
+                raise ValueError(f"owner{owner}.model_next: a state code outside this task's")
             self.table.load_owner(owner, arrays, prefix=f"owner{owner}.")
             self.trace_pair[owner] = arrays[f"owner{owner}.trace_pair"]
             self.trace_e[owner] = arrays[f"owner{owner}.trace_e"]
