@@ -49,6 +49,8 @@ def row_bytes(learner) -> int:
     if hasattr(learner, "row_bytes"):
         return int(learner.row_bytes())
     t = learner.table
+    if isinstance(getattr(t, "row_bytes", None), int):  # RowTable: one interleaved record per row
+        return t.owners * t.row_bytes
     return sum(
         t.owners * int(np.prod(shape, dtype=np.int64)) * dt.itemsize
         for shape, dt, _ in t.specs.values()

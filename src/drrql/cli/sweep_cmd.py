@@ -18,7 +18,7 @@ examples:
   drrql experiment quick                         (24 small runs, seconds)
   drrql experiment exp1 --out runs/exp1 --workers 2
   drrql experiment my_sweep.toml --backend ray --address auto
-  drrql reproduce --out runs/reproduce           (exp1 + plot + report)
+  drrql reproduce --out runs/paper               (exp1 + exp2, each plotted and reported)
 
 Shipped experiments: exp1, exp2, quick, ablations (see drrql/experiments/*.toml), and
 transfer (the GEDS transfer study, the same as 'drrql transfer' with its defaults).
@@ -109,30 +109,51 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 
 def add_reproduce_command(subparsers: Any) -> None:
-    """``drrql reproduce``: the paper's Experiment 1, its figures and the report in one folder."""
+    """``drrql reproduce``: the whole paper (Experiments 1 and 2), their figures and reports."""
     p = subparsers.add_parser(
         "reproduce",
-        help="reproduce the paper's Experiment 1: run it, plot it, write report.md",
-        description="drrql experiment EXPERIMENT + drrql plot + drrql report, into one folder.",
+        help="reproduce the paper: run exp1 and exp2, plot them, write their report.md",
+        description="drrql experiment + drrql plot + drrql report for each experiment: by default\n"
+        "exp1 and exp2 into OUT/exp1 and OUT/exp2 (OUT defaults to runs/paper).",
         epilog=_EXPERIMENT_EPILOG,
         formatter_class=FORMATTER,
     )
     p.add_argument(
-        "--experiment", default="exp1", metavar="NAME|FILE", type=path_text, help="default exp1"
+        "--experiment",
+        metavar="NAME|FILE",
+        type=path_text,
+        help="only this experiment, into --out itself (default: exp1 and exp2)",
     )
-    p.add_argument("--out", metavar="DIR", type=path_text, help="output folder (default runs/NAME)")
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        type=path_text,
+        help="output folder (default runs/paper, or runs/NAME)",
+    )
     _add_sweep_options(p)
     p.set_defaults(func=cmd_reproduce)
+
+
+#: What ``drrql reproduce`` runs without --experiment: the paper's two experiments.
+PAPER_EXPERIMENTS = ("exp1", "exp2")
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from ..plots import make_figures
     from ..report import write_report
 
-    out_dir = _sweep(args.experiment, args.out, args)
-    for path in make_figures(out_dir):
-        print(f"wrote {path}")
-    print(f"wrote {write_report(out_dir)}")
+    if args.experiment is not None:
+        targets = [(args.experiment, args.out)]
+    else:
+        root = Path(args.out or "runs/paper")
+        targets = [(name, str(root / name)) for name in PAPER_EXPERIMENTS]
+    t0 = time.perf_counter()
+    for experiment, out in targets:
+        out_dir = _sweep(experiment, out, args)
+        for path in make_figures(out_dir):
+            print(f"wrote {path}")
+        print(f"wrote {write_report(out_dir)}")
+    print(f"reproduce: {len(targets)} experiment(s) in {time.perf_counter() - t0:.0f} s")
     return 0
 
 
