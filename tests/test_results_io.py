@@ -318,9 +318,8 @@ def test_sweep_tensorboard_logs_each_run_in_its_own_folder(tmp_path):
     pytest.importorskip("tensorboardX")
     experiment, _ = tiny_spec(tmp_path)
     logdir = tmp_path / "tb"
-    run_experiment(
-        experiment, tmp_path / "out", workers=1, progress=False, echo=quiet, tensorboard=logdir
-    )
+    argv = ["experiment", str(tmp_path / "exp.toml"), "--out", str(tmp_path / "out")]
+    assert main([*argv, "--workers", "1", "--no-progress", "--tensorboard", str(logdir)]) == 0
     assert sorted(p.name for p in logdir.iterdir()) == sorted(r.run_id for r in experiment.runs)
     team = read_scalars(logdir / "team__paper__ne600__s0")
     assert sorted(team["joint/return"]) == [200, 400, 600]

@@ -20,7 +20,7 @@ examples:
   drrql experiment my_sweep.toml --backend ray --address auto
   drrql reproduce --out runs/paper               (exp1 + exp2, each plotted and reported)
 
-Shipped experiments: exp1, exp2, quick, ablations (see drrql/experiments/*.toml), and
+Shipped experiments: exp1, exp2, quick, ablations, beyond (see drrql/experiments/*.toml), and
 transfer (the GEDS transfer study, the same as 'drrql transfer' with its defaults).
 Rerunning a command skips finished runs, recomputes damaged ones (their files no longer match
 the SHA-256 their manifest records) and resumes unfinished ones from their checkpoints.
@@ -51,6 +51,13 @@ def _add_sweep_options(p: Any) -> None:
         help="save each run's state every K episodes (0: never; default max(5000, n_e/20))",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar (one line per run)")
+    p.add_argument(
+        "--tensorboard",
+        metavar="LOGDIR",
+        type=path_text,
+        help="also log each run's evaluations for TensorBoard into LOGDIR/<run_id> "
+        "(pip install 'drrql[tensorboard]')",
+    )
 
 
 def add_experiment_command(subparsers: Any) -> None:
@@ -67,7 +74,7 @@ def add_experiment_command(subparsers: Any) -> None:
         "experiment",
         metavar="NAME|FILE",
         type=path_text,
-        help="exp1, exp2, quick, ablations or a TOML file",
+        help="exp1, exp2, quick, ablations, beyond or a TOML file",
     )
     p.add_argument("--out", metavar="DIR", type=path_text, help="output folder (default runs/NAME)")
     _add_sweep_options(p)
@@ -92,6 +99,7 @@ def _sweep(experiment_arg: str, out: str | None, args: argparse.Namespace):
         address=args.address,
         checkpoint_every=args.checkpoint_every,
         progress=False if args.no_progress else None,
+        tensorboard=args.tensorboard,
     )
     seconds = time.perf_counter() - t0
     print(f"{experiment.name}: {len(experiment.runs)} runs in {out_dir} ({seconds:.0f} s)")
