@@ -68,6 +68,54 @@ def test_baton_carries_the_stream_exactly() -> None:
     assert copy.random() == rng.random()
 
 
+class LossyRobot:
+    """A robot for the agreement alone: its messages go through a network that loses some."""
+
+    def __init__(self, name: str, net: list[tuple[str, Msg]], rng: np.random.Generator) -> None:
+        self.name, self.order, self.net, self.rng = name, [], net, rng
+        self.ep = self
+        self.seq = 0
+        self.request = 0
+
+    def reply(self, op: str, data: Any = None, request: int | None = None) -> None:
+        """The coordinator is not part of this test."""
+
+    def make(self, kind: str, job: int, episode: int, step: int, body: Any) -> Msg:
+        self.seq += 1
+        return Msg(kind, self.name, job, episode, step, self.seq, body)
+
+    def send(self, dst: str, msg: Msg) -> None:
+        if self.rng.random() > 0.4:  # 40 % of the messages are lost
+            self.net.append((dst, msg))
+            if self.rng.random() < 0.2:  # and some arrive twice
+                self.net.append((dst, msg))
+
+
+def test_agreement_survives_message_loss_and_duplicates() -> None:
+    from drrql.distributed.agreement import Agreement
+
+    net: list[tuple[str, Msg]] = []
+    rng = np.random.default_rng(0)
+    robots = {f"R{k}": LossyRobot(f"R{k}", net, rng) for k in (3, 1, 10, 2)}
+    sides = {name: Agreement(robot) for name, robot in robots.items()}
+    members = [(name, 1 if name == "R2" else 0) for name in robots]  # R2 was replaced once
+    for side in sides.values():
+        side.start(4, members)
+    for _ in range(200):
+        while net:
+            dst, msg = net.pop(0)
+            if dst in sides:
+                sides[dst].receive(msg)
+        if all(side.committed for side in sides.values()):
+            break
+        for side in sides.values():
+            side.retry()
+    assert {robot.name: robot.order for robot in robots.values()} == {
+        name: ["R1", "R2", "R3", "R10"] for name in robots
+    }
+    assert all(side.committed and side.committed[0] == 4 for side in sides.values())
+
+
 def test_centralized_is_refused() -> None:
     with pytest.raises(ConfigError, match="one table for all robots"):
         Team(small("centralized"))

@@ -48,6 +48,7 @@ class Agreement:
 
     def start(self, epoch: int, members: list[tuple[str, int]]) -> None:
         """Open round ``epoch`` with the given members ((identifier, incarnation) pairs)."""
+        self.request = self.robot.request  # the coordinator's command, answered at the commit
         self.epoch = epoch
         self.members = dict(members)
         self.heard = {self.robot.name: self.members[self.robot.name]}
@@ -98,6 +99,7 @@ class Agreement:
                 self.robot.order = list(msg.body[2])
                 self.committed = (epoch, list(msg.body[2]), msg.body[3])
                 self.open = False
+                self.robot.reply("agreed", (epoch, list(msg.body[2])), request=self.request)
             return
         if kind == "vote" and self.committed is not None and self.committed[0] == epoch:
             if self.robot.name == self.leader:  # the voter missed the commit: send it again

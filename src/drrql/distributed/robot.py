@@ -33,7 +33,18 @@ from .messages import Gate, Msg, baton_of, state_of
 from .transport import Endpoint, heartbeat_thread
 
 COORDINATOR, WORLD = "coordinator", "env"
+HELLO = -1  # the request number of a member's hello (before any command)
 TRAIN, ROUND_ROBIN, COMPOSED = "train", "round_robin", "composed"
+
+
+#: Seconds between a member's checks that the coordinator that started it is still there.
+ORPHAN_CHECK_SECONDS = 1.0
+
+
+def orphaned(spec: dict[str, Any]) -> bool:
+    """Whether the coordinator process that started this member (``spec["parent"]``, None for
+    Ray actors, which Ray stops with their driver) has gone."""
+    return spec.get("parent") is not None and os.getppid() != spec["parent"]
 
 
 def robot_name(index: int) -> str:
@@ -73,6 +84,7 @@ class Robot:
         self.order: list[str] = []
         self.agreement = Agreement(self)
         self.job = -1
+        self.request = HELLO  # the coordinator's command being handled
         self.mode: str | None = None
         self.running = True
         self.verts = self.task.start_vertices.copy()
@@ -145,8 +157,10 @@ class Robot:
         else:
             self.ep.send(dst, msg)
 
-    def reply(self, op: str, data: Any = None) -> None:
-        self.ep.send(COORDINATOR, self.ep.make("reply", self.job, 0, 0, (op, data)))
+    def reply(self, op: str, data: Any = None, request: int | None = None) -> None:
+        """Answer the coordinator's command ``request`` (default: the one being handled)."""
+        tag = self.request if request is None else request
+        self.ep.send(COORDINATOR, self.ep.make("reply", tag, 0, 0, (op, data)))
 
     def broadcast_robots(self, kind: str, episode: int, step: int, body: Any) -> None:
         for k in range(self.n):
@@ -159,16 +173,18 @@ class Robot:
         """Serve messages until told to stop."""
         self.reply("hello", (self.ep.address, os.getpid()))
         heartbeat_thread(self.ep, COORDINATOR, self.spec["heartbeat"])
-        while self.running:
-            msg = self.ep.recv(timeout=self.agreement.retry_in())
-            if msg is None:
+        while self.running and not orphaned(self.spec):
+            due = self.agreement.retry_in()
+            msg = self.ep.recv(timeout=ORPHAN_CHECK_SECONDS if due is None else due)
+            if msg is not None:
+                self.handle(msg)
+            if self.agreement.retry_in() == 0.0:
                 self.agreement.retry()
-                continue
-            self.handle(msg)
         self.ep.close()
 
     def handle(self, msg: Msg) -> None:
         if msg.kind == "command":
+            self.request = msg.job
             self.command(*msg.body)
         elif msg.kind == "agreement":
             self.agreement.receive(msg)
@@ -224,8 +240,22 @@ class Robot:
             self.ep.log = [] if args else None
         elif op == "counts":
             self.reply("counts", (self.ep.counts, dict(self.gate.rejected)))
+        elif op == "status":
+            self.reply("status", self.status())
         elif op == "stop":
             self.running = False
+
+    def status(self) -> dict[str, Any]:
+        """Where this robot stands (for a stalled team's error message)."""
+        return {
+            "job": self.job,
+            "mode": self.mode,
+            "episode": getattr(self, "episode", None),
+            "step": getattr(self, "t", None),
+            "moved": getattr(self, "moved", None) is not None,
+            "holds_turn": getattr(self, "rng", None) is not None,
+            "held": sorted(k[:4] for k in self.gate.held),
+        }
 
     def take_snapshot(self, args: tuple[int, str]) -> None:
         """Keep this robot's state as committed version ``args[0]``: in memory (to roll back
@@ -418,7 +448,7 @@ class Robot:
             self.new_episode(self.episode + 1)
             return
         self.mode = None
-        self.reply("done")
+        self.reply("done", request=self.job)
 
     # ------------------------------------------------------------------ composition (Eq. 15)
 

@@ -38,7 +38,7 @@ from ..config import RunConfig
 from ..errors import ConfigError
 from .agreement import PROTOCOL_NAME
 from .messages import CONTROL_KINDS, Counts, Msg, baton_of, state_of
-from .robot import COORDINATOR, WORLD, own_arrays, robot_main, robot_name
+from .robot import COORDINATOR, HELLO, WORLD, own_arrays, robot_main, robot_name
 from .transport import Endpoint
 from .world import world_main
 
@@ -131,7 +131,8 @@ class Team:
         self.pids: dict[str, int] = {}
         self.addresses: dict[str, Any] = {}
         self.last_heard: dict[str, float] = {}
-        self.replies: dict[tuple[str, str], Any] = {}
+        self.replies: dict[tuple[str, str, int], Any] = {}  # (member, op, request) → data
+        self.request = 0  # the last command's number (a job's number is its command's)
         self.batons: dict[int, Any] = {}
         self.job = 0
         self.epoch = -1
@@ -182,7 +183,7 @@ class Team:
             "snapshots": self.restart,
             "faults": self.faults.get(name),
             "incarnation": self.incarnation.get(name, 0),
-            "parent": os.getpid(),
+            "parent": os.getpid() if self.agents == "processes" else None,
         }
 
     def checkpoint_of(self, name: str, version: int) -> Path:
@@ -222,20 +223,21 @@ class Team:
 
     def _directory(self, targets: list[str], replaced: tuple[str, ...]) -> None:
         addresses = {**self.addresses, COORDINATOR: self.ep.address}
-        self._command(targets, "directory", {"addresses": addresses, "replaced": replaced})
-        self._wait_replies(targets, "directory")
+        request = self._command(
+            targets, "directory", {"addresses": addresses, "replaced": replaced}
+        )
+        self._wait_replies(targets, "directory", request)
 
     def _agree(self) -> None:
         self.epoch += 1
         members = [(robot_name(k), self.incarnation[robot_name(k)]) for k in range(self.n)]
-        self._command(self.robot_names, "agree", (self.epoch, members))
-        deadline = time.monotonic() + max(10.0, 5 * self.timeout)
-        while self.committed_epoch != self.epoch:
-            self._poll()
-            if time.monotonic() > deadline:
-                raise DistributedError(
-                    f"the robots did not agree on the turn order (epoch {self.epoch})"
-                )
+        request = self._command(self.robot_names, "agree", (self.epoch, members))
+        # every robot answers once it has the commit (so none starts a job without the order)
+        views = self._wait_replies(self.robot_names, "agreed", request)
+        orders = {(epoch, tuple(order)) for epoch, order in views.values()}
+        if len(orders) != 1 or next(iter(orders))[0] != self.epoch:
+            raise DistributedError(f"the robots committed different orders: {views}")
+        self.committed_order = list(next(iter(orders))[1])
         if self.committed_order != self.robot_names:
             raise DistributedError(
                 f"agreed order {self.committed_order} is not the hose order {self.robot_names}: "
@@ -249,17 +251,20 @@ class Team:
             }
         )
 
-    committed_epoch = -1
-
     @property
     def robot_names(self) -> list[str]:
         return [robot_name(k) for k in range(self.n)]
 
     # ------------------------------------------------------------------ messages
 
-    def _command(self, targets: list[str], op: str, args: Any) -> None:
+    def _command(self, targets: list[str], op: str, args: Any, request: int | None = None) -> int:
+        """Send command ``op`` to the targets; returns its number (their replies carry it)."""
+        if request is None:
+            self.request += 1
+            request = self.request
         for name in targets:
-            self.ep.send(name, self.ep.make("command", self.job, 0, 0, (op, args)))
+            self.ep.send(name, self.ep.make("command", request, 0, 0, (op, args)))
+        return request
 
     def _poll(self) -> None:
         """Take the messages waiting (at most POLL_SECONDS) and check every member's liveness."""
@@ -273,16 +278,9 @@ class Team:
         self.last_heard[msg.src] = max(self.last_heard.get(msg.src, 0.0), time.monotonic())
         if msg.kind == "reply":
             op, data = msg.body
-            self.replies[(msg.src, op)] = data
+            self.replies[(msg.src, op, msg.job)] = data
         elif msg.kind == "turn" and msg.job == self.job:
             self.batons[msg.job] = msg.body
-        elif (
-            msg.kind == "agreement"
-            and msg.body[0] == "commit"
-            and msg.body[1] > self.committed_epoch
-        ):
-            self.committed_epoch = msg.body[1]
-            self.committed_order = list(msg.body[2])
 
     def _check(self) -> None:
         now = time.monotonic()
@@ -294,6 +292,20 @@ class Team:
                 self.detections.append(max(0.0, silent))
                 raise _MemberLostError(name, reason, max(0.0, silent))
 
+    def status(self) -> dict[str, Any]:
+        """Every member's own account of where it stands (job, mode, episode, step, the
+        messages it holds), asked with a short wait."""
+        names = [WORLD, *self.robot_names]
+        request = self._command(names, "status", None)
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline and any(
+            (name, "status", request) not in self.replies for name in names
+        ):
+            msg = self.ep.recv(timeout=POLL_SECONDS)
+            if msg is not None:
+                self._take(msg)
+        return {name: self.replies.pop((name, "status", request), None) for name in names}
+
     def _exited(self, name: str, proc: Any) -> str | None:
         """Why a member's process is known to have ended, or None."""
         if self.agents == "processes":
@@ -301,13 +313,22 @@ class Team:
         import ray
 
         done, _ = ray.wait([self.runs[name]], timeout=0)
-        return "its actor ended" if done else None
+        if not done:
+            return None
+        try:
+            ray.get(done[0])
+        except Exception as err:  # the actor's error, whatever it was
+            return f"its actor ended: {type(err).__name__}: {str(err)[-300:]}"
+        return "its actor ended"
 
-    def _wait_replies(self, targets: list[str], op: str, startup: bool = False) -> dict[str, Any]:
+    def _wait_replies(
+        self, targets: list[str], op: str, request: int = HELLO, startup: bool = False
+    ) -> dict[str, Any]:
+        """The targets' replies to command ``request`` (their hellos by default)."""
         deadline = time.monotonic() + (
             300.0 if startup else float(os.environ.get("DRRQL_WAIT", 600.0))
         )
-        while any((name, op) not in self.replies for name in targets):
+        while any((name, op, request) not in self.replies for name in targets):
             try:
                 self._poll()
             except _MemberLostError as failure:
@@ -317,9 +338,12 @@ class Team:
                     ) from None
                 raise
             if time.monotonic() > deadline:
-                missing = [name for name in targets if (name, op) not in self.replies]
-                raise DistributedError(f"no {op!r} reply from {', '.join(missing)}")
-        return {name: self.replies.pop((name, op)) for name in targets}
+                missing = [name for name in targets if (name, op, request) not in self.replies]
+                raise DistributedError(
+                    f"no {op!r} reply from {', '.join(missing)}; the members stand at "
+                    f"{self.status()}"
+                )
+        return {name: self.replies.pop((name, op, request)) for name in targets}
 
     # ------------------------------------------------------------------ jobs
 
@@ -327,19 +351,19 @@ class Team:
         """Run one job (``train`` or ``evaluate``) to its end, replacing failed robots when
         restarting; returns (the random stream's baton after it, the environment's reply)."""
         while True:
-            self.job += 1
-            job = self.job
             everyone = [WORLD, *self.robot_names]
             try:
                 start = self._gather_counts()
-                self._command(everyone, op, {**args, "job": job})
+                self.request += 1
+                self.job = job = self.request
+                self._command(everyone, op, {**args, "job": job}, request=job)
                 first = args.get("first", 0)
                 self.ep.send(self.robot_names[0], self.ep.make("turn", job, first, 0, baton))
                 if self.on_job is not None:
                     self.on_job(self, job)
                 end = "done" if op == "train" else "evaluated"
-                result = self._wait_replies([WORLD], end)[WORLD]
-                self._wait_replies(self.robot_names, "done")
+                result = self._wait_replies([WORLD], end, job)[WORLD]
+                self._wait_replies(self.robot_names, "done", job)
                 while job not in self.batons:
                     self._poll()
                 if op == "train" and self.restart:
@@ -374,10 +398,12 @@ class Team:
         """Every member keeps its state as the next committed version (robots: in their own
         checkpoint file too); the version is committed once all have replied."""
         version = self.committed_version + 1
+        self.request += 1
         for name in self.robot_names:
-            self._command([name], "snapshot", (version, str(self.checkpoint_of(name, version))))
-        self._command([WORLD], "snapshot", (version, None))
-        self._wait_replies([WORLD, *self.robot_names], "snapshot")
+            path = str(self.checkpoint_of(name, version))
+            self._command([name], "snapshot", (version, path), request=self.request)
+        self._command([WORLD], "snapshot", (version, None), request=self.request)
+        self._wait_replies([WORLD, *self.robot_names], "snapshot", self.request)
         old, self.committed_version = self.committed_version, version
         for name in self.robot_names:
             self.checkpoint_of(name, old - 1).unlink(missing_ok=True)
@@ -398,7 +424,7 @@ class Team:
         restore = self.checkpoint_of(name, self.committed_version).exists()
         self.replies = {k: v for k, v in self.replies.items() if k[0] != name}
         survivors = [WORLD, *(r for r in self.robot_names if r != name)]
-        self._command(survivors, "rollback", self.committed_version)
+        rollback = self._command(survivors, "rollback", self.committed_version)
         spec = self._spec(name, index, restore)
         self._launch(name, robot_main, spec)
         address, pid = self._wait_replies([name], "hello", startup=True)[name]
@@ -406,7 +432,7 @@ class Team:
         self.last_heard[name] = time.monotonic()
         self.ep.forget(name)
         self.ep.directory[name] = address
-        self._wait_replies(survivors, "rollback")
+        self._wait_replies(survivors, "rollback", rollback)
         self._directory([WORLD, *self.robot_names], (name,))
         self._agree()
         self.restarts.append(
@@ -438,8 +464,8 @@ class Team:
         """Messages sent so far by every member (not counting the counting itself)."""
         total = Counts()
         total.merge(self.ep.counts)
-        self._command([WORLD, *self.robot_names], "counts", None)
-        replies = self._wait_replies([WORLD, *self.robot_names], "counts")
+        request = self._command([WORLD, *self.robot_names], "counts", None)
+        replies = self._wait_replies([WORLD, *self.robot_names], "counts", request)
         for name, (counts, rejected) in replies.items():
             total.merge(counts)
             self.rejected[name] = rejected
@@ -453,8 +479,7 @@ class Team:
         returns what was logged until now."""
 
         def ask() -> dict[str, Any]:
-            self._command(members, "log", on)
-            return self._wait_replies(members, "log")
+            return self._wait_replies(members, "log", self._command(members, "log", on))
 
         logged = [row for rows in self.robust(ask).values() for row in rows or ()]
         logged += self.ep.log or []
@@ -485,8 +510,8 @@ class Team:
         """Every robot's own arrays and the environment's record."""
 
         def ask() -> dict[str, Any]:
-            self._command([WORLD, *self.robot_names], "state", None)
-            return self._wait_replies([WORLD, *self.robot_names], "state")
+            request = self._command([WORLD, *self.robot_names], "state", None)
+            return self._wait_replies([WORLD, *self.robot_names], "state", request)
 
         replies = self.robust(ask)
         return {r: replies[r] for r in self.robot_names}, replies[WORLD]
@@ -496,12 +521,12 @@ class Team:
         self.robust(lambda: self._load(arrays))
 
     def _load(self, arrays: dict[str, np.ndarray]) -> None:
+        self.request += 1
         for k, name in enumerate(self.robot_names):
-            self._command([name], "load", own_arrays(arrays, k))
-        self._command(
-            [WORLD], "load", {"tip_seen": arrays["tip_seen"], "counters": arrays["counters"]}
-        )
-        self._wait_replies([WORLD, *self.robot_names], "load")
+            self._command([name], "load", own_arrays(arrays, k), request=self.request)
+        record = {"tip_seen": arrays["tip_seen"], "counters": arrays["counters"]}
+        self._command([WORLD], "load", record, request=self.request)
+        self._wait_replies([WORLD, *self.robot_names], "load", self.request)
         from ..learners.base import LOCAL_MOVES
 
         self._moves = int(arrays["counters"][LOCAL_MOVES])

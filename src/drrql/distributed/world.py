@@ -21,7 +21,16 @@ from ..constants import OK
 from ..learners.base import FIRST_TRAIN_GOAL, N_COUNTERS
 from . import robot_kernel as rk
 from .messages import Gate, Msg
-from .robot import COMPOSED, COORDINATOR, TRAIN, WORLD, robot_name
+from .robot import (
+    COMPOSED,
+    COORDINATOR,
+    HELLO,
+    ORPHAN_CHECK_SECONDS,
+    TRAIN,
+    WORLD,
+    orphaned,
+    robot_name,
+)
 from .transport import Endpoint, heartbeat_thread
 
 
@@ -48,6 +57,7 @@ class World:
         self.new = np.empty_like(self.verts)
         self.start = self.task.start_vertices
         self.job = -1
+        self.request = HELLO  # the coordinator's command being handled
         self.mode: str | None = None
         self.running = True
         self.moves: list[list[int]] = []  # an evaluation episode's executed actions
@@ -68,17 +78,20 @@ class World:
         self.warm_up()
         self.reply("hello", (self.ep.address, os.getpid()))
         heartbeat_thread(self.ep, COORDINATOR, self.spec["heartbeat"])
-        while self.running:
-            msg = self.ep.recv()
+        while self.running and not orphaned(self.spec):
+            msg = self.ep.recv(timeout=ORPHAN_CHECK_SECONDS)
             if msg is not None:
                 self.handle(msg)
         self.ep.close()
 
-    def reply(self, op: str, data: Any = None) -> None:
-        self.ep.send(COORDINATOR, self.ep.make("reply", self.job, 0, 0, (op, data)))
+    def reply(self, op: str, data: Any = None, request: int | None = None) -> None:
+        """Answer the coordinator's command ``request`` (default: the one being handled)."""
+        tag = self.request if request is None else request
+        self.ep.send(COORDINATOR, self.ep.make("reply", tag, 0, 0, (op, data)))
 
     def handle(self, msg: Msg) -> None:
         if msg.kind == "command":
+            self.request = msg.job
             self.command(*msg.body)
         elif msg.kind == "agreement":
             if msg.body[0] == "commit":
@@ -122,6 +135,10 @@ class World:
         elif op == "log":
             self.reply("log", self.ep.log)
             self.ep.log = [] if args else None
+        elif op == "status":
+            held = sorted(k[:4] + (k[4],) for k in self.gate.held)
+            where = {"job": self.job, "mode": self.mode, "episode": getattr(self, "episode", None)}
+            self.reply("status", {**where, "step": getattr(self, "t", None), "held": held})
         elif op == "stop":
             self.running = False
 
@@ -133,6 +150,7 @@ class World:
         self.moves = []
         self.gamma = self.config.learner.gamma
         self.new_episode(first)
+        self.progress()  # the first move may have arrived before the command
 
     def new_episode(self, episode: int) -> None:
         self.episode, self.t = episode, 0
@@ -190,12 +208,14 @@ class World:
             return True
         if self.mode != TRAIN:
             self.mode = None
-            self.reply("evaluated", (self.ret, int(outcome), self.t + 1, self.moves))
+            self.reply(
+                "evaluated", (self.ret, int(outcome), self.t + 1, self.moves), request=self.job
+            )
         elif self.episode + 1 < self.last:
             self.new_episode(self.episode + 1)
         else:
             self.mode = None
-            self.reply("done", self.counters.copy())
+            self.reply("done", self.counters.copy(), request=self.job)
         return True
 
 
