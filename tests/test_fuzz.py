@@ -24,7 +24,7 @@ from drrql import ConfigError, HoseTask
 from drrql.cli import main
 from drrql.cli.common import CliError, parse_actions, parse_overrides, parse_positions
 from drrql.config import LearnerConfig, RunConfig, learner_fields
-from drrql.sweep import TOP_KEYS, parse_experiment
+from drrql.experiment_file import TOP_KEYS, parse_experiment
 from drrql.task import task_fields
 
 #: Seconds one generated case may take before it counts as a hang.
@@ -339,7 +339,7 @@ TOML_LINES = st.lists(
 
 def check_toml(lines: list[str], tmp_path) -> None:
     TRIED["experiment TOML"] = TRIED.get("experiment TOML", 0) + 1
-    from drrql.sweep import load_experiment
+    from drrql.experiment_file import load_experiment
 
     path = tmp_path / "exp.toml"
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")

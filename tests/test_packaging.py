@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
+from drrql.experiment_file import shipped_experiments
 from drrql.layouts import layout_names
-from drrql.sweep import shipped_experiments
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -33,6 +33,7 @@ from drrql import HoseTask
 from drrql.cli import main
 from drrql.config import LearnerConfig, RunConfig
 from drrql.errors import CheckpointError, ConfigError, TrainingStoppedError
+from drrql.experiment_file import load_experiment, parse_experiment
 from drrql.results import (
     RUN_FILES,
     TIMING_KEYS,
@@ -43,14 +44,7 @@ from drrql.results import (
     verify_run,
     write_run,
 )
-from drrql.sweep import (
-    _cleanup,
-    _locked,
-    estimate_text,
-    load_experiment,
-    parse_experiment,
-    run_experiment,
-)
+from drrql.sweep import _cleanup, _locked, estimate_text, run_experiment
 
 TINY = {
     "half_width": 3,

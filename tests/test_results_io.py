@@ -14,8 +14,9 @@ import pytest
 from drrql import results
 from drrql.cli import main
 from drrql.errors import ConfigError
+from drrql.experiment_file import load_experiment
 from drrql.results import RunIntegrityError, load
-from drrql.sweep import load_experiment, run_experiment
+from drrql.sweep import run_experiment
 
 TINY_TOML = """
 name = "tiny"
@@ -215,7 +216,8 @@ def test_the_live_log_holds_every_evaluation_as_it_happens(tmp_path):
 
 
 def test_a_stopped_sweep_keeps_its_live_log_and_the_resumed_run_ends_identical(sweep, tmp_path):
-    from drrql.sweep import live_path, run_one
+    from drrql.results import live_path
+    from drrql.sweep_workers import run_one
 
     experiment, spec = tiny_spec(tmp_path)
     out = tmp_path / "out"

@@ -13,8 +13,9 @@ from pathlib import Path
 import pytest
 
 from drrql.cli import main
+from drrql.experiment_file import load_experiment, shipped_experiments
 from drrql.results import TIMING_KEYS
-from drrql.sweep import load_experiment, run_experiment, shipped_experiments
+from drrql.sweep import run_experiment
 
 SMALL = """
 name = "small"

@@ -344,6 +344,12 @@ class LiveLog:
             self.path.parent.rmdir()
 
 
+def live_path(out: Path, run_id: str) -> Path:
+    """Where a running run appends its evaluations (:class:`LiveLog`):
+    ``OUT/live/<run_id>/evaluations.csv``, removed once the run folder is written."""
+    return out / "live" / run_id / "evaluations.csv"
+
+
 def read_live_evaluations(path: Path | str) -> list[dict[str, Any]]:
     """The whole rows of a live evaluations.csv (a cut last line is left out), typed."""
     data = Path(path).read_bytes().decode("utf-8", errors="replace")
@@ -730,7 +736,7 @@ def run_rows(run: Run, experiment: str | None, finished: bool = True) -> list[di
 def _live_runs(directory: Path, run_ids: tuple[str, ...]) -> list[Run]:
     """The runs of an experiment folder among ``run_ids`` that have a live log
     (``live/<run_id>/evaluations.csv``), read as far as they got (no tip cells)."""
-    from .sweep import RunSpec, live_path
+    from .experiment_file import RunSpec
 
     spec = json.loads((directory / "experiment.json").read_text(encoding="utf-8"))
     entries = {e["run_id"]: e for e in spec["runs"] if isinstance(e, dict) and "run_id" in e}

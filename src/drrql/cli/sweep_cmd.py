@@ -84,7 +84,8 @@ def add_experiment_command(subparsers: Any) -> None:
 def _sweep(experiment_arg: str, out: str | None, args: argparse.Namespace):
     from pathlib import Path
 
-    from ..sweep import load_experiment, run_experiment
+    from ..experiment_file import load_experiment
+    from ..sweep import run_experiment
 
     if args.address is not None and args.backend != "ray":
         raise CliError("--address: is for a Ray cluster; use it with --backend ray")
@@ -300,7 +301,7 @@ def add_transfer_command(subparsers: Any) -> None:
     )
     p.add_argument("--workers", type=positive_int, default=2, help="parallel GEDS runs (default 2)")
     from ..config import PRESETS
-    from ..geds.experiment import GEDS_LEARNERS
+    from ..geds.transfer import GEDS_LEARNERS
 
     p.add_argument(
         "--grid-learner",

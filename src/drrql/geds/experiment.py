@@ -33,10 +33,6 @@ from typing import Any
 from ..atomic import atomic_write
 from ..config import RunConfig
 
-#: The learners the compiled GEDS loop runs (the D-RR-QL family's kernel, :mod:`.loop`); a
-#: learner with a kernel of its own (drrql-plus) needs its GEDS loop first.
-GEDS_LEARNERS = ("drrql-msav", "drrql", "drrql-comm", "centralized")
-
 
 def _geds_run(args: tuple[dict, int, int, int, str | None, str]) -> dict[str, Any]:
     from .transfer import train_on_geds
@@ -178,6 +174,8 @@ def markdown(data: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .transfer import GEDS_LEARNERS
+
     ap = argparse.ArgumentParser(prog="python -m drrql.geds.experiment", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     ap.add_argument("--out", required=True, type=Path)

@@ -32,7 +32,10 @@ from ..protocol import Evaluation, RunResult
 from ..vetoes import vetoed_pairs
 from . import loop, step
 from .env import GedsHoseWorld
-from .experiment import GEDS_LEARNERS
+
+#: The learners the compiled GEDS loop runs (the D-RR-QL family's kernel, :mod:`.loop`); a
+#: learner with a kernel of its own (drrql-plus) needs its GEDS loop first.
+GEDS_LEARNERS = ("drrql-msav", "drrql", "drrql-comm", "centralized")
 
 
 @dataclass
