@@ -271,6 +271,21 @@ def row_max(q, owner, row, allowed):
     return best
 
 
+# train_episode is compiled without reference counting, and numba compiles a callee with its
+# caller's flags unless the callee sets them: the two callees that draw with rng.integers (it
+# allocates) are reached through these wrappers, compiled with reference counting.
+
+
+@njit(cache=True, _nrt=True)
+def _select(q_row, allowed, exploration, temperature, rng, lowest_ties):
+    return select(q_row, allowed, exploration, temperature, rng, lowest_ties)
+
+
+@njit(cache=True, _nrt=True)
+def _slip(action, lay, rng):
+    return slip_action(action, lay, rng)
+
+
 @njit(cache=True, inline="always")
 def _weight(q, owner, row, a, allowed, top, tau):
     return np.exp((q[owner, row, a] - top) / tau) if allowed >> a & 1 else 0.0
@@ -282,7 +297,7 @@ def choose(q, owner, row, allowed, p, temperature, rng):
     computed once instead of twice (the same arithmetic in the same order, so the same draws
     and choices); ε-greedy through ``select``."""
     if p.exploration != SOFTMAX:
-        return select(q[owner, row], allowed, p.exploration, temperature, rng, p.lowest_ties)
+        return _select(q[owner, row], allowed, p.exploration, temperature, rng, p.lowest_ties)
     top = row_max(q, owner, row, allowed)
     w0 = _weight(q, owner, row, 0, allowed, top, temperature)
     w1 = _weight(q, owner, row, 1, allowed, top, temperature)
@@ -392,7 +407,7 @@ def train_episode(lay, disc_index, start, p, episode, rng, arrays, pend, buffers
         action = choose(q, owner, row, allowed, p, temperature, rng)
         if p.lam > 0.0 and p.watkins and not is_greedy(q[owner, row], allowed, action):
             trace_len[owner] = 0
-        executed = slip_action(action, lay, rng)
+        executed = _slip(action, lay, rng) if lay.slip > 0.0 else action
         # the state code the move leads to unless it violates something; its index entry for the
         # next robot starts loading while the rules are checked (speed only)
         copy_vertices(verts, new)
@@ -463,23 +478,18 @@ def train_episode(lay, disc_index, start, p, episode, rng, arrays, pend, buffers
         code = next_code
         mark_tip(verts, lay, arrays.tip_seen, arrays.counters)
     if variant == COMMUNICATION_FREE and pend.row[0] >= 0:  # truncation: robot 1's cycle is whole
+        first = np.int64(0)  # not the literal 0: no extra specialization of the helpers below
         row = new_row(
-            arrays.keys, arrays.rowmap, arrays.size, flags, p, verts, code, 0, lay, scratch
+            arrays.keys, arrays.rowmap, arrays.size, flags, p, verts, code, first, lay, scratch
         )
         allowed = safe_actions(
-            arrays.veto_fails,
-            arrays.veto_tries,
-            arrays.veto_base,
-            arrays.veto_noisy,
-            p,
-            verts,
-            0,
-            flags[0, row],
-            lay,
-            disc_index,
+            arrays.veto_fails, arrays.veto_tries, arrays.veto_base, arrays.veto_noisy, p, verts,
+            first, flags[first, row] if p.vetoes else 0, lay, disc_index,
+        )  # fmt: skip
+        target = pend.ret[first] + p.bootstrap_discount * row_max(q, first, row, allowed)
+        td_update(
+            q, first, pend.row[first], pend.action[first], target, p, trace_pair, trace_e, trace_len
         )
-        target = pend.ret[0] + p.bootstrap_discount * max_allowed(q[0, row], allowed)
-        td_update(q, 0, pend.row[0], pend.action[0], target, p, trace_pair, trace_e, trace_len)
 
 
 @njit(cache=True, _nrt=False)
