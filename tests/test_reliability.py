@@ -587,7 +587,7 @@ def test_an_interrupted_overwrite_keeps_the_old_run(tmp_path, monkeypatch):
         if calls[0] == 2:  # the old folder moved away, the new one not yet in place
             raise KeyboardInterrupt
 
-    monkeypatch.setattr("drrql.results.os.replace", replace)
+    monkeypatch.setattr("drrql.results.run_folder.os.replace", replace)
     with pytest.raises(KeyboardInterrupt):
         write_run(out, result, 1.0, overwrite=True)
     monkeypatch.undo()
