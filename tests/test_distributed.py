@@ -207,11 +207,13 @@ def test_ray_equal_inline(tmp_path: Path) -> None:
 
 
 def killer(robot: str, at_job: int, sig: int, delay: float = 0.15) -> tuple[Any, dict[str, float]]:
-    """An ``on_job`` hook that sends ``sig`` to ``robot`` ``delay`` s into job ``at_job``."""
-    when: dict[str, float] = {}
+    """An ``on_job`` hook that sends ``sig`` to ``robot`` ``delay`` s into the ``at_job``-th
+    job (1-based: training batches and evaluation episodes in the protocol's order)."""
+    when: dict[str, float] = {"jobs": 0}
 
     def hook(team: Team, job: int) -> None:
-        if job != at_job or when:
+        when["jobs"] += 1
+        if when["jobs"] != at_job:
             return
 
         def fire() -> None:
@@ -219,7 +221,6 @@ def killer(robot: str, at_job: int, sig: int, delay: float = 0.15) -> tuple[Any,
             when["t"] = time.monotonic()
             os.kill(team.pids[robot], sig)
 
-        when["armed"] = 1.0
         threading.Thread(target=fire, daemon=True).start()
 
     return hook, when
