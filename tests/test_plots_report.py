@@ -6,11 +6,11 @@ from __future__ import annotations
 import csv
 import json
 import shutil
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from run_folders import write_experiment
 
 from drrql import plots, report
 from drrql import results as rf
@@ -55,22 +55,9 @@ def _make_experiment(root: Path) -> Path:
                 "overrides": overrides,
             }
         )
-    root.mkdir(parents=True)
-    (root / "experiment.json").write_text(
-        json.dumps({"name": "tiny", "description": "a tiny test sweep", "runs": entries})
+    return write_experiment(
+        root, "tiny", entries, trained=len(RUNS), description="a tiny test sweep"
     )
-    for entry in entries[: len(RUNS)]:
-        config = RunConfig.from_overrides(entry["overrides"])
-        t0 = time.perf_counter()
-        result = train(config, entry["seed"], progress=False)
-        meta = {k: entry[k] for k in ("run_id", "label", "preset")}
-        write_run(
-            root / "runs" / entry["run_id"],
-            result,
-            time.perf_counter() - t0,
-            extra={"experiment": {"name": "tiny", **meta}},
-        )
-    return root
 
 
 @pytest.fixture(scope="module")

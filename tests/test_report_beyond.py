@@ -5,17 +5,16 @@ from __future__ import annotations
 
 import csv
 import json
-import time
 from pathlib import Path
 
 import pytest
+from run_folders import write_experiment
 
 from drrql import limits, report
 from drrql.config import RunConfig
 from drrql.layouts import layout_fields
-from drrql.protocol import train
 from drrql.report import beyond
-from drrql.results import load_results, write_run
+from drrql.results import load_results
 
 TINY = {
     "eval_start": 100,
@@ -49,19 +48,7 @@ def folder(tmp_path_factory) -> Path:
         }
         for run_id, label, overrides, seed in RUNS
     ]
-    root.mkdir(parents=True)
-    (root / "experiment.json").write_text(json.dumps({"name": "tiny", "runs": entries}))
-    for entry in entries:
-        t0 = time.perf_counter()
-        result = train(RunConfig.from_overrides(entry["overrides"]), entry["seed"], progress=False)
-        meta = {k: entry[k] for k in ("run_id", "label", "preset")}
-        write_run(
-            root / "runs" / entry["run_id"],
-            result,
-            time.perf_counter() - t0,
-            extra={"experiment": {"name": "tiny", **meta}},
-        )
-    return root
+    return write_experiment(root, "tiny", entries)
 
 
 def _success_by_hand(run_dir: Path, policy: str) -> float:
