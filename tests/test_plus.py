@@ -248,3 +248,34 @@ def test_wilson_bound():
     assert wilson_lower(3, 3, 1.64) > 0.5 > wilson_lower(2, 2, 1.64)
     assert wilson_lower(1, 20, 1.64) < 0.05
     assert LEFT == 3 and DOWN == 2  # the action names used above
+
+
+def test_every_model_entry_agrees_with_the_rules():
+    """Observed and inferred entries alike (``infer_safe``): each known entry of every robot's
+    model is what the rules give for executing the action at the node's state; inference fills
+    entries that were never executed, and only the ones the rules make safe."""
+    task = HoseTask(half_width=3, start=[(1, 1), (2, 2), (1, 3)], goal=(-2, 0), max_segment=2.0, max_cycles=40)  # fmt: skip
+    known = {}
+    for infer in (True, False):
+        agent = plus(task, infer_safe=infer)
+        agent.train(0, 300, np.random.default_rng(5))
+        a = agent.arrays()
+        count = 0
+        for i in range(task.n_robots):
+            for row in range(int(a.size[i])):
+                pos, turn = task.decode(int(a.code[i, row])), int(a.turn[i, row])
+                for b in range(5):
+                    nxt = int(a.nxt[i, row, b])
+                    if nxt == plus_kernel.UNKNOWN:
+                        continue
+                    count += 1
+                    move = task.local_move(pos, turn, b)
+                    assert a.rew[i, row, b] == move.reward
+                    if nxt == plus_kernel.TERMINAL:
+                        assert move.terminal
+                    else:
+                        assert not move.terminal
+                        assert int(a.code[i, nxt]) == task.encode(move.positions)
+                        assert int(a.turn[i, nxt]) == (turn + 1) % task.n_robots
+        known[infer] = count
+    assert known[True] > known[False]

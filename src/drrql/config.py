@@ -115,6 +115,17 @@ class LearnerConfig:
     optimism_after_goal: bool = True
     """drrql-plus: once a goal was seen, act on the optimistic value bounded by the goal's
     distance (false: on the greedy value, leaving exploration to the slips)."""
+    on_policy_noise: bool = False
+    """drrql-plus: once a robot has seen its own action slip, it acts on the greedy value after the
+    goal (overriding ``optimism_after_goal``), so that the nodes it visits are the greedy
+    policy's own (off: measured worse, docs/spec.md §6.4)."""
+    infer_safe: bool = False
+    """drrql-plus: fill the model entries a robot's own veto modules prove safe (every pair the
+    move touches seen to succeed): the mover's cell moves by the action's displacement, so the
+    entry leads to that node when the robot has a row for it (or to the goal it saw)."""
+    greedy_unseen: bool = True
+    """drrql-plus: the greedy policies, at a node the robot has no row for, value each move its
+    vetoes prove safe by where its displacement leads (instead of 0 for every action)."""
     veto_executed: bool = True
     """drrql-plus: a failure is blamed on the action the robot saw itself execute (its
     displacement), not the one it commanded; the rules being deterministic given the executed
@@ -190,7 +201,8 @@ class LearnerConfig:
                 )
         for name in (
             "watkins", "optimistic", "update_on_failure", "goal_bootstrap", "directed",
-            "noise_proof_vetoes", "veto_executed", "optimism_after_goal",
+            "noise_proof_vetoes", "veto_executed", "optimism_after_goal", "on_policy_noise",
+            "infer_safe", "greedy_unseen",
         ):  # fmt: skip
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(

@@ -43,9 +43,15 @@ every known entry's Q^x starts at its admissible bound (optimistic initial value
 lower it to what the model allows.
 
 **Acting** (``DIRECTED``): at its own node, the argmax over A^e of Q^e + Q^x before a goal was
-seen and of Q^x after, ties at random. The greedy policy (evaluations) is the argmax over A^e of
+seen and of Q^x after, ties at random; with ``on_policy_noise``, of Q^e after once the robot
+saw its own action slip (the slips explore, and the nodes visited are the greedy policy's own). The greedy policy (evaluations) is the argmax over A^e of
 Q^e, ties to the lowest action. ``SOFTMAX`` and ``EPSILON`` (the paper's schedules on Q^e) are
 kept for the ablations.
+
+**Inferred entries** (``infer_safe``): each MSAV module's key decides its classes, so an
+action whose every veto pair the mover's modules have seen succeed breaks nothing, and its
+entry is filled without executing it: the mover's cell moves by the action's displacement, to a
+node the robot has a row for (or onto the goal cell it saw).
 
 **Vetoes**: MSAV's modules fed by the robot's own moves (commanded action) with the confidence
 rule of :mod:`drrql.vetoes`: the first failure vetoes until the robot has seen its action slip, a
@@ -59,17 +65,20 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from ...constants import ACTION_DELTAS, GOAL, N_ACTIONS, OK
-from ...explore import EPSILON_GREEDY, SOFTMAX, schedule, select
+from ...constants import ACTION_DELTAS, GOAL, N_ACTIONS, NONE, OK
+from ...explore import EPSILON_GREEDY, SOFTMAX, greedy, schedule, select
 from ...rules import (
     copy_vertices,
+    decode_state_into,
     encode_state,
+    joint_move_into,
+    local_move_into,
     obstacle_flags,
     reward_of,
     slip_action,
     valid_local_move_into,
 )
-from ...tables import find_or_insert
+from ...tables import find_or_insert, find_row
 from ...vetoes import allowed_actions, module_keys, record
 from ..base import FIRST_TRAIN_GOAL, LOCAL_MOVES, TRAIN_GOALS, mark_tip
 from ..round_robin.compose import add_entry
@@ -82,6 +91,9 @@ PLAN_NONE, PLAN_DYNA, PLAN_PRIORITIZED = 0, 1, 2
 UNKNOWN = -1  # an entry never seen executed
 TERMINAL = -2  # an entry that ended the episode
 ALL_ACTIONS = (1 << N_ACTIONS) - 1
+#: Most edges one local move adds to a robot's model: the entry seen, the entries inferred at
+#: the node (see_safe) and into a new node (infer_into).
+EDGES_PER_MOVE = 1 + 2 * N_ACTIONS
 
 
 class PlusParams(NamedTuple):
@@ -97,6 +109,9 @@ class PlusParams(NamedTuple):
     optimism: float  # U: an untried move that aims at no new tip cell
     caution: float  # the factor on a sweeping bonus whose move no veto pair has proven safe
     optimism_after_goal: bool  # after the goal: act on the bounded optimistic value (else on Q^e)
+    on_policy_noise: bool  # once its own action slipped: after the goal, act on Q^e
+    greedy_unseen: bool  # greedy policy at a node without a row: value the proven moves
+    infer_safe: bool  # fill entries the robot's own vetoes prove safe (displacement model)
     exploration: int
     temp0: float
     temp_min: float
@@ -147,6 +162,8 @@ class PlusArrays(NamedTuple):
     veto_noisy: np.ndarray  # (N,) bool the robot has seen its own action slip
     tip_seen: np.ndarray  # (2w+1, 2h+1) bool
     counters: np.ndarray  # (N_COUNTERS,) int64
+    disc: np.ndarray  # (D, 2) int64 the offset of each digit of a state code
+    disc_index: np.ndarray  # (2R+1, 2R+1) int64 the digit of each offset (−1 outside the disc)
 
 
 # --------------------------------------------------------------------------- the priority queue
@@ -297,8 +314,9 @@ def node_values(a, i, row, p, p_slip, lay):
             e = 0.0
         else:
             e = lay.violation_reward
-        # a slip may execute what was never seen here: the greedy value assumes the worst
-        slip_e = e if known else lay.violation_reward
+        # a slip may execute what was never seen here: the greedy value assumes the worst,
+        # unless the mover's veto modules prove the move safe (then: an unknown node, 0)
+        slip_e = e if known else (0.0 if a.proven[i, row] >> b & 1 else lay.violation_reward)
         x = a.qx[i, row, b] if known else untried_value(a, i, row, b, p, lay)
         sum_e += slip_e
         if known:
@@ -423,7 +441,7 @@ def node_row(a, i, verts, code, turn, lay, disc_index, scratch):
     return row
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def see_safe(a, i, row, verts, p, lay, disc_index):
     """Robot i's view of the mover's safe set at the node — its own vetoes at its own node, its
     model of the teammate's elsewhere — and of the actions those modules have seen succeed in
@@ -448,6 +466,7 @@ def see_safe(a, i, row, verts, p, lay, disc_index):
         if ok:
             proven |= 1 << b
     a.proven[i, row] = proven
+    infer_row(a, i, row, p, lay, disc_index)
 
 
 @njit(cache=True, inline="always")
@@ -461,18 +480,112 @@ def executed_of(verts, new, mover) -> int:
     return N_ACTIONS - 1
 
 
+@njit(cache=True, inline="always")
+def set_entry(a, i, row, b, nxt_row, reward):
+    """Fix robot i's entry (row, b): it leads to ``nxt_row`` (or TERMINAL) with ``reward``."""
+    a.nxt[i, row, b] = nxt_row
+    a.rew[i, row, b] = reward
+    if nxt_row >= 0:  # a new way into nxt_row: remember the predecessor for the sweeps
+        edge = a.edge_count[i]
+        a.edge_count[i] = edge + 1
+        a.edge_row[i, edge] = row
+        a.edge_next[i, edge] = a.pred_head[i, nxt_row]
+        a.pred_head[i, nxt_row] = edge
+
+
+@njit(cache=True, inline="always")
+def displaced_code(a, code, mover, b) -> int:
+    """The state code after ``mover`` executes b and breaks nothing: its offset from its
+    predecessor moves by b's displacement, its successor's by the opposite (−1 when an offset
+    leaves the disc)."""
+    d = a.disc.shape[0]
+    r = (a.disc_index.shape[0] - 1) // 2
+    scale = np.int64(1)
+    for _ in range(mover):
+        scale *= d
+    dx, dy = ACTION_DELTAS[b, 0], ACTION_DELTAS[b, 1]
+    k = (code // scale) % d
+    x, y = a.disc[k, 0] + dx, a.disc[k, 1] + dy
+    if abs(x) > r or abs(y) > r or a.disc_index[x + r, y + r] < 0:
+        return -1
+    out = code + (a.disc_index[x + r, y + r] - k) * scale
+    if mover + 1 < a.slips.shape[0]:
+        k2 = (code // (scale * d)) % d
+        x, y = a.disc[k2, 0] - dx, a.disc[k2, 1] - dy
+        if abs(x) > r or abs(y) > r or a.disc_index[x + r, y + r] < 0:
+            return -1
+        out += (a.disc_index[x + r, y + r] - k2) * scale * d
+    return out
+
+
+@njit(cache=True)
+def infer_entry(a, i, row, b, lay, disc_index) -> bool:
+    """Fill robot i's unknown entry (row, b) when the mover's veto modules (robot i's own at its
+    own node, its model of the teammate's elsewhere) have seen every pair the move touches
+    succeed: each module's key decides its classes, so the move breaks nothing, and the mover's
+    cell moves by b's displacement. It leads to the goal when the tip lands on the cell where
+    robot i saw the goal reward, else to the displaced node when robot i has a row for it.
+    Returns whether the entry was filled."""
+    if a.nxt[i, row, b] != UNKNOWN or not (a.proven[i, row] >> b & 1):
+        return False
+    n = lay.n_robots
+    turn = a.turn[i, row]
+    code = displaced_code(a, a.code[i, row], turn, b)
+    if code < 0:
+        return False
+    goal = a.goal_cell[i]
+    if goal >= 0 and turn == n - 1 and b != NONE:
+        x, y = cell_xy(a.tip[i, row], lay)
+        x += ACTION_DELTAS[b, 0]
+        y += ACTION_DELTAS[b, 1]
+        if (x + lay.half_width) * (2 * lay.half_height + 1) + y + lay.half_height == goal:
+            set_entry(a, i, row, b, TERMINAL, lay.goal_reward)
+            return True
+    nxt_row = find_row(a.keys, a.rowmap, i, code * n + (turn + 1) % n)
+    if nxt_row < 0:
+        return False
+    set_entry(a, i, row, b, nxt_row, 0.0)
+    return True
+
+
+@njit(cache=True)
+def infer_row(a, i, row, p, lay, disc_index):
+    """:func:`infer_entry` for each action of a row; backs the row up when one was filled."""
+    if not p.infer_safe:
+        return
+    filled = False
+    for b in range(N_ACTIONS):
+        filled |= infer_entry(a, i, row, b, lay, disc_index)
+    if filled:
+        refresh_row(a, i, row, p, slip_estimate(a, i), lay)
+
+
+#: The opposite of each action (its displacement reversed).
+OPPOSITE = np.array([2, 3, 0, 1, 4], dtype=np.int64)
+
+
+@njit(cache=True)
+def infer_into(a, i, row, p, lay, disc_index):
+    """A row robot i just created: fill its predecessors' entries that lead into it (the node
+    the previous mover left by each displacement, when robot i has a row for it)."""
+    if not p.infer_safe:
+        return
+    n = lay.n_robots
+    mover = (a.turn[i, row] + n - 1) % n
+    for b in range(N_ACTIONS):
+        code = displaced_code(a, a.code[i, row], mover, OPPOSITE[b])
+        if code < 0:
+            continue
+        pred = find_row(a.keys, a.rowmap, i, code * n + mover)
+        if pred >= 0 and infer_entry(a, i, pred, b, lay, disc_index):
+            refresh_row(a, i, pred, p, slip_estimate(a, i), lay)
+
+
 @njit(cache=True)
 def observe_move(a, i, row, b, nxt_row, reward, p, lay):
     """Robot i saw executing b at ``row`` lead to ``nxt_row`` (or TERMINAL) with ``reward``."""
     if a.nxt[i, row, b] == UNKNOWN:
-        a.nxt[i, row, b] = nxt_row
-        a.rew[i, row, b] = reward
-        if nxt_row >= 0:  # a new way into nxt_row: remember the predecessor for the sweeps
-            edge = a.edge_count[i]
-            a.edge_count[i] = edge + 1
-            a.edge_row[i, edge] = row
-            a.edge_next[i, edge] = a.pred_head[i, nxt_row]
-            a.pred_head[i, nxt_row] = edge
+        set_entry(a, i, row, b, nxt_row, reward)
     refresh_row(a, i, row, p, slip_estimate(a, i), lay)
 
 
@@ -504,8 +617,12 @@ def see_tip(a, i, verts, lay, p):
 @njit(cache=True, inline="always")
 def _directed_value(a, i, row, b, p, lay) -> float:
     e = a.q[i, row, b] if a.nxt[i, row, b] != UNKNOWN else 0.0
-    if a.goal_cell[i] >= 0 and not p.optimism_after_goal:
-        return e  # exploiting: the greedy value (slips explore on their own)
+    if a.goal_cell[i] >= 0 and (
+        not p.optimism_after_goal or (p.on_policy_noise and a.veto_noisy[i])
+    ):
+        # exploiting: the greedy value; under noise the slips explore on their own, and the
+        # nodes visited are the greedy policy's own (its recoveries from a slip included)
+        return e
     x = a.qx[i, row, b] if a.nxt[i, row, b] != UNKNOWN else untried_value(a, i, row, b, p, lay)
     if a.goal_cell[i] >= 0:
         return x  # the optimistic task value
@@ -550,7 +667,10 @@ def train_episode(lay, disc_index, start, p, episode, rng, a, buffers):
     for t in range(lay.max_cycles * n):
         mover = t % n
         for i in range(n):  # every robot finds the node in its own table
+            before = a.size[i]
             rows[i] = node_row(a, i, verts, code, mover, lay, disc_index, scratch)
+            if a.size[i] > before:
+                infer_into(a, i, rows[i], p, lay, disc_index)
             see_safe(a, i, rows[i], verts, p, lay, disc_index)
         row = rows[mover]
         allowed = a.safe[mover, row]
@@ -600,7 +720,10 @@ def train_episode(lay, disc_index, start, p, episode, rng, a, buffers):
         for i in range(n):  # every robot sees the move
             nxt_row = TERMINAL
             if outcome == OK:
+                before = a.size[i]
                 nxt_row = node_row(a, i, new, next_code, (mover + 1) % n, lay, disc_index, scratch)
+                if a.size[i] > before:
+                    infer_into(a, i, nxt_row, p, lay, disc_index)
             observe_move(a, i, rows[i], executed, nxt_row, reward, p, lay)
             if goal_cell >= 0 and a.goal_cell[i] < 0:  # the goal, seen for the first time
                 a.goal_cell[i] = goal_cell
@@ -628,12 +751,16 @@ def train_episodes(lay, disc_index, start, p, first_episode, last_episode, rng, 
     """Train episodes first_episode … last_episode − 1; returns the next episode to run (early
     when the tables may not hold another episode's rows or edges: grow and call again)."""
     headroom = lay.max_cycles * lay.n_robots + 2
+    edge_headroom = EDGES_PER_MOVE * headroom
     row_capacity = min(a.q.shape[1], a.keys.shape[1] // 2)
     edge_capacity = a.edge_row.shape[1]
     touched = np.full(lay.max_cycles * lay.n_robots, -1, dtype=np.int64)
     buffers = (np.empty_like(start), np.empty_like(start), np.empty_like(start), touched)
     for episode in range(first_episode, last_episode):
-        if a.size.max() + headroom > row_capacity or a.edge_count.max() + headroom > edge_capacity:
+        if (
+            a.size.max() + headroom > row_capacity
+            or a.edge_count.max() + edge_headroom > edge_capacity
+        ):
             return episode
         train_episode(lay, disc_index, start, p, episode, rng, a, buffers)
     return last_episode
@@ -645,9 +772,10 @@ def predict_executed(
 ):
     """drrql-plus's prediction for the composition (Eq. 15): commanding ``action`` at robot
     ``owner``'s row executes each b with probability (1 − p̂)[b = action] + p̂/5, and each
-    executed b leads where the robot saw it lead (an entry never seen keeps the state, as the
-    composition does for a state without a transition)."""
-    if row < 0 or arrays.nxt[owner, row, action] == UNKNOWN:
+    executed b leads where the robot saw it lead. An entry never seen leads to a UTS when the
+    mover's vetoes forbid it, else to the node its displacement gives (with ``infer_safe``; else
+    it keeps the state, as the composition does for a state without a row)."""
+    if row < 0 or (not p.infer_safe and arrays.nxt[owner, row, action] == UNKNOWN):
         return add_entry(codes, probs, terminal, m, code, prob, is_terminal)
     p_slip = slip_estimate(arrays, owner)
     for b in range(N_ACTIONS):
@@ -656,12 +784,196 @@ def predict_executed(
             continue
         nxt = arrays.nxt[owner, row, b]
         if nxt == UNKNOWN:
-            m = add_entry(codes, probs, terminal, m, code, share, False)
+            moved = code
+            if p.infer_safe:
+                if not (arrays.safe[owner, row] >> b & 1):
+                    m = add_entry(codes, probs, terminal, m, UTS_CODE, share, True)
+                    continue
+                moved = displaced_code(arrays, code, arrays.turn[owner, row], b)
+            if moved < 0:
+                m = add_entry(codes, probs, terminal, m, UTS_CODE, share, True)
+            else:
+                m = add_entry(codes, probs, terminal, m, moved, share, False)
         elif nxt == TERMINAL:
             m = add_entry(codes, probs, terminal, m, UTS_CODE, share, True)
         else:
             m = add_entry(codes, probs, terminal, m, arrays.code[owner, nxt], share, False)
     return m
+
+
+# --------------------------------------------------------------------------- greedy policies
+
+
+@njit(cache=True)
+def unseen_node_values(a, i, verts, code, p, lay, disc_index, scratch, values) -> int:
+    """Robot i's greedy values at its own node (``code``, turn i) that it has no row for: the
+    safe set from its vetoes and the node's obstacle flags, and for each action its modules
+    prove safe (``infer_safe``) the value of where its displacement leads — R_goal onto the goal
+    cell it saw, γ_p · V^e of a node it has a row for — else 0, as an unknown entry
+    (``greedy_unseen``; else 0 throughout). Returns the safe set; ``values`` (5,) is filled."""
+    n = lay.n_robots
+    flags = obstacle_flags(verts, i, lay, scratch, True)
+    allowed = ALL_ACTIONS
+    if p.vetoes:
+        allowed = allowed_actions(
+            a.veto_fails, a.veto_tries, a.veto_base, i, verts, flags, lay, disc_index,
+            p.veto_threshold, p.veto_z, a.veto_noisy[i],
+        )  # fmt: skip
+    values[:] = 0.0
+    if not p.greedy_unseen:
+        return allowed
+    keys = module_keys(verts, i, flags, lay, disc_index, a.veto_base)
+    p_slip = slip_estimate(a, i)
+    goal = a.goal_cell[i]
+    for b in range(N_ACTIONS):
+        if not (allowed >> b & 1):
+            continue
+        proven = True
+        for m in range(len(keys)):
+            if b != NONE and a.veto_tries[i, keys[m], b] <= a.veto_fails[i, keys[m], b]:
+                proven = False
+        if not proven:
+            continue
+        if goal >= 0 and i == n - 1 and b != NONE:
+            x = verts[n, 0] + ACTION_DELTAS[b, 0]
+            y = verts[n, 1] + ACTION_DELTAS[b, 1]
+            if (x + lay.half_width) * (2 * lay.half_height + 1) + y + lay.half_height == goal:
+                values[b] = lay.goal_reward
+                continue
+        moved = displaced_code(a, code, i, b)
+        if moved < 0:
+            continue
+        row = find_row(a.keys, a.rowmap, i, moved * n + (i + 1) % n)
+        if row >= 0:
+            values[b] = p.plan_gamma * node_values(a, i, row, p, p_slip, lay)[0]
+    return allowed
+
+
+@njit(cache=True)
+def greedy_plus(a, p, verts, code, i, lay, disc_index, scratch, values, rng) -> int:
+    """Robot i's greedy action at its own node: the argmax of Q^e over its safe actions, ties to
+    the lowest (:func:`unseen_node_values` at a node it has no row for)."""
+    row = find_row(a.keys, a.rowmap, i, code * lay.n_robots + i)
+    if row < 0:
+        allowed = unseen_node_values(a, i, verts, code, p, lay, disc_index, scratch, values)
+        return greedy(values, allowed, rng, True)
+    allowed = ALL_ACTIONS
+    if p.vetoes:
+        allowed = allowed_actions(
+            a.veto_fails, a.veto_tries, a.veto_base, i, verts, a.flags[i, row], lay, disc_index,
+            p.veto_threshold, p.veto_z, a.veto_noisy[i],
+        )  # fmt: skip
+    return greedy(a.q[i, row], allowed, rng, True)
+
+
+@njit(cache=True)
+def evaluate_round_robin_plus(lay, disc_index, start, p, max_cycles, rng, a):
+    """One greedy round-robin episode without learning: (return on the local clock, outcome,
+    moves), as the D-RR-QL family's evaluation but with :func:`greedy_plus`."""
+    n = lay.n_robots
+    verts = start.copy()
+    new = np.empty_like(start)
+    scratch = np.empty_like(start)
+    values = np.zeros(N_ACTIONS)
+    code = encode_state(verts, lay, disc_index)
+    ret, discount, outcome, moves = 0.0, 1.0, OK, 0
+    for t in range(max_cycles * n):
+        i = t % n
+        action = greedy_plus(a, p, verts, code, i, lay, disc_index, scratch, values, rng)
+        executed = slip_action(action, lay, rng)
+        outcome, bits = local_move_into(verts, i, executed, lay, new)
+        ret += discount * reward_of(outcome, bits, lay)
+        discount *= p.gamma
+        moves += 1
+        if outcome != OK:
+            break
+        copy_vertices(new, verts)
+        code = encode_state(verts, lay, disc_index)
+    return ret, outcome, moves
+
+
+@njit(cache=True)
+def composed_actions_plus(lay, disc, disc_index, p, code0, a, actions, buffers):
+    """The composed joint action at ``code0`` (Eq. 15, as :mod:`..round_robin.compose`) with
+    drrql-plus's prediction (:func:`predict_executed`) and, at a predicted state robot i has no
+    row for, :func:`unseen_node_values`."""
+    codes, probs, terminal, codes2, probs2, terminal2, rows, verts, scratch = buffers
+    n = lay.n_robots
+    m = 1
+    codes[0], probs[0], terminal[0] = code0, 1.0, False
+    values = np.zeros(N_ACTIONS)
+    seen = np.zeros(N_ACTIONS)
+    for i in range(n):
+        allowed = ALL_ACTIONS
+        values[:] = 0.0
+        live = 0
+        for j in range(m):
+            rows[j] = -1
+            if terminal[j]:
+                continue
+            live += 1
+            decode_state_into(codes[j], lay, disc, verts)
+            row = find_row(a.keys, a.rowmap, i, codes[j] * n + i)
+            rows[j] = row
+            if row >= 0:
+                if p.vetoes:
+                    allowed &= allowed_actions(
+                        a.veto_fails, a.veto_tries, a.veto_base, i, verts, a.flags[i, row], lay,
+                        disc_index, p.veto_threshold, p.veto_z, a.veto_noisy[i],
+                    )  # fmt: skip
+                for b in range(N_ACTIONS):
+                    values[b] += probs[j] * a.q[i, row, b]
+            else:
+                allowed &= unseen_node_values(
+                    a, i, verts, codes[j], p, lay, disc_index, scratch, seen
+                )
+                for b in range(N_ACTIONS):
+                    values[b] += probs[j] * seen[b]
+        best = NONE
+        if live > 0:
+            top = -np.inf
+            for b in range(N_ACTIONS):
+                if allowed >> b & 1 and values[b] > top:
+                    top, best = values[b], b
+        actions[i] = best
+        m2 = 0
+        for j in range(m):
+            if terminal[j]:
+                m2 = add_entry(codes2, probs2, terminal2, m2, codes[j], probs[j], True)
+            else:
+                m2 = predict_executed(
+                    a, p, i, rows[j], best, codes[j], probs[j], False, codes2, probs2, terminal2,
+                    m2,
+                )  # fmt: skip
+        for j in range(m2):
+            codes[j], probs[j], terminal[j] = codes2[j], probs2[j], terminal2[j]
+        m = m2
+
+
+@njit(cache=True)
+def evaluate_composed_plus(lay, disc, disc_index, start, p, max_steps, rng, a, buffers):
+    """One episode of the composed joint policy (:func:`composed_actions_plus`): (return
+    Σ γ^{N·j} r_j, outcome, joint steps)."""
+    n = lay.n_robots
+    verts = start.copy()
+    new = np.empty_like(start)
+    actions = np.empty(n, dtype=np.int64)
+    executed = np.empty(n, dtype=np.int64)
+    gamma_n = p.gamma**n
+    ret, discount, outcome, steps = 0.0, 1.0, OK, 0
+    for _ in range(max_steps):
+        code = encode_state(verts, lay, disc_index)
+        composed_actions_plus(lay, disc, disc_index, p, code, a, actions, buffers)
+        for r in range(n):
+            executed[r] = slip_action(actions[r], lay, rng)
+        outcome, bits = joint_move_into(verts, executed, lay, new)
+        ret += discount * reward_of(outcome, bits, lay)
+        discount *= gamma_n
+        steps += 1
+        if outcome != OK:
+            break
+        copy_vertices(new, verts)
+    return ret, outcome, steps
 
 
 __all__ = [
@@ -674,6 +986,8 @@ __all__ = [
     "SOFTMAX",
     "PlusArrays",
     "PlusParams",
+    "evaluate_composed_plus",
+    "evaluate_round_robin_plus",
     "predict_executed",
     "train_episodes",
 ]

@@ -1,9 +1,9 @@
 """The Python shell of drrql-plus: :class:`PlusLearner` over :mod:`.kernel`.
 
-Evaluation reuses the D-RR-QL family's kernels unchanged: the round-robin greedy policy is the
-argmax of Q^e over the safe actions (ties to the lowest), and the composed joint policy is
-Eq. 15 with the robot's one-move model (stochastic when noise was seen), read from the same
-arrays under the same names.
+Evaluation follows the D-RR-QL family's kernels: the round-robin greedy policy is the argmax of
+Q^e over the safe actions (ties to the lowest), and the composed joint policy is Eq. 15 with the
+robot's one-move model (stochastic when noise was seen); at a node a robot has no row for, the
+actions its vetoes prove safe are valued by where their displacement leads (kernel).
 """
 
 from __future__ import annotations
@@ -18,10 +18,10 @@ from ...explore import EPSILON_GREEDY, SOFTMAX
 from ...tables import SparseTable
 from ...vetoes import check_key_layout, key_layout, new_vetoes
 from ..base import TrainingRecord
-from ..round_robin.compose import evaluate_composed, message_buffers
-from ..round_robin.kernel import evaluate_round_robin
+from ..round_robin.compose import message_buffers
 from .kernel import (
     DIRECTED,
+    EDGES_PER_MOVE,
     PLAN_DYNA,
     PLAN_NONE,
     PLAN_PRIORITIZED,
@@ -29,7 +29,8 @@ from .kernel import (
     UNKNOWN,
     PlusArrays,
     PlusParams,
-    predict_executed,
+    evaluate_composed_plus,
+    evaluate_round_robin_plus,
     train_episodes,
 )
 
@@ -58,6 +59,9 @@ def make_plus_params(task: Any, cfg: Any) -> PlusParams:
         optimism=cfg.optimism,
         caution=cfg.caution,
         optimism_after_goal=cfg.optimism_after_goal,
+        on_policy_noise=cfg.on_policy_noise,
+        infer_safe=cfg.infer_safe,
+        greedy_unseen=cfg.greedy_unseen,
         exploration=exploration,
         temp0=temp0,
         temp_min=temp_min,
@@ -137,7 +141,7 @@ class PlusLearner(TrainingRecord):
             self.edge_count, t["heap_row"], t["heap_pri"], self.heap_size, t["heap_pos"],
             self.tip_count, self.tip_head, self.goal_cell, self.slips, self.own_exec,
             self.team_fails, self.team_tries, v.fails, v.tries, v.base, self.veto_noisy,
-            self.tip_seen, self.counters,
+            self.tip_seen, self.counters, self.task.disc, self.task.disc_index,
         )  # fmt: skip
 
     def _reserve_edges(self, headroom: int) -> None:
@@ -158,7 +162,7 @@ class PlusLearner(TrainingRecord):
         episode = first_episode
         while episode < last_episode:
             self.table.reserve(headroom)
-            self._reserve_edges(headroom)
+            self._reserve_edges(EDGES_PER_MOVE * headroom)
             episode = train_episodes(
                 task.layout, task.disc_index, task.start_vertices, self.params, episode,
                 last_episode, rng, self.arrays(),
@@ -170,14 +174,14 @@ class PlusLearner(TrainingRecord):
         """One greedy evaluation episode of ``policy`` (round_robin or composed)."""
         task = self.task
         if policy == "round_robin":
-            return evaluate_round_robin(
+            return evaluate_round_robin_plus(
                 task.layout, task.disc_index, task.start_vertices, self.params, max_cycles, rng,
                 self.arrays(),
             )  # fmt: skip
         if policy == "composed":
-            return evaluate_composed(
+            return evaluate_composed_plus(
                 task.layout, task.disc, task.disc_index, task.start_vertices, self.params,
-                max_cycles, rng, self.arrays(), message_buffers(task), predict_executed,
+                max_cycles, rng, self.arrays(), message_buffers(task),
             )  # fmt: skip
         raise ValueError(f"policy: {policy!r} is not allowed; choose round_robin or composed")
 
