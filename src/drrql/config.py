@@ -119,7 +119,7 @@ class LearnerConfig:
     """drrql-plus: once a robot has seen its own action slip, it acts on the greedy value after the
     goal (overriding ``optimism_after_goal``), so that the nodes it visits are the greedy
     policy's own (off: measured worse, docs/spec.md §6.4)."""
-    infer_safe: bool = False
+    infer_safe: bool = True
     """drrql-plus: fill the model entries a robot's own veto modules prove safe (every pair the
     move touches seen to succeed): the mover's cell moves by the action's displacement, so the
     entry leads to that node when the robot has a row for it (or to the goal it saw)."""
