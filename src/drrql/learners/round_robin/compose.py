@@ -76,10 +76,11 @@ def predict_counted(
 
 
 @njit(cache=True)
-def composed_actions(lay, disc, disc_index, p, code0, arrays, actions, buffers, predict):
+def composed_actions(lay, disc, disc_index, p, code0, arrays, actions, buffers):
     """Fill ``actions`` (N,) with the composed joint action at state ``code0`` (Eq. 15);
-    ``arrays``: the learner's arrays; ``predict``: its one-move model (see
-    :func:`predict_counted`)."""
+    ``arrays``: the learner's arrays, whose counted one-move model (:func:`predict_counted`)
+    gives the predicted states. (The model is called by name, not passed in: numba's cache
+    cannot save a function taking a compiled function as an argument once its index holds two.)"""
     codes, probs, terminal, codes2, probs2, terminal2, rows, verts, scratch = buffers
     q, flags = arrays.q, arrays.flags
     n = lay.n_robots
@@ -130,7 +131,7 @@ def composed_actions(lay, disc, disc_index, p, code0, arrays, actions, buffers, 
             if terminal[j]:
                 m2 = add_entry(codes2, probs2, terminal2, m2, codes[j], probs[j], True)
             else:
-                m2 = predict(
+                m2 = predict_counted(
                     arrays, p, owner, rows[j], best, codes[j], probs[j], False, codes2, probs2,
                     terminal2, m2,
                 )  # fmt: skip
@@ -156,7 +157,7 @@ def message_buffers(task) -> tuple:
 
 
 @njit(cache=True)
-def evaluate_composed(lay, disc, disc_index, start, p, max_steps, rng, arrays, buffers, predict):
+def evaluate_composed(lay, disc, disc_index, start, p, max_steps, rng, arrays, buffers):
     """One episode of the composed joint policy: (return Σ γ^{N·j} r_j, outcome, joint steps)."""
     n = lay.n_robots
     verts = start.copy()
@@ -170,7 +171,7 @@ def evaluate_composed(lay, disc, disc_index, start, p, max_steps, rng, arrays, b
     steps = 0
     for _ in range(max_steps):
         code = encode_state(verts, lay, disc_index)
-        composed_actions(lay, disc, disc_index, p, code, arrays, actions, buffers, predict)
+        composed_actions(lay, disc, disc_index, p, code, arrays, actions, buffers)
         for r in range(n):
             executed[r] = slip_action(actions[r], lay, rng)
         outcome, bits = joint_move_into(verts, executed, lay, new)

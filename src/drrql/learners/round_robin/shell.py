@@ -157,12 +157,12 @@ class RoundRobinLearner(TrainingRecord):
 
     def evaluate_composed(self, max_steps: int, rng: np.random.Generator) -> tuple[float, int, int]:
         """One episode of the composed joint policy (Eq. 15): (return, outcome code, joint steps)."""
-        from .compose import evaluate_composed, message_buffers, predict_counted
+        from .compose import evaluate_composed, message_buffers
 
         task = self.task
         return evaluate_composed(
             task.layout, task.disc, task.disc_index, task.start_vertices, self.params, max_steps,
-            rng, self.arrays(), message_buffers(task), predict_counted,
+            rng, self.arrays(), message_buffers(task),
         )  # fmt: skip
 
     def evaluate(
