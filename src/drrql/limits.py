@@ -28,28 +28,11 @@ eval_cycles joint steps. The 5^N executed outcomes are contracted with the per-r
 over the 5^N commanded joint actions. Only small tasks: at most :data:`MAX_JOINT_ROBOTS` robots,
 and the worst case (every state code reachable) must fit the memory budget.
 
-Reachable nodes. Every node reachable from the start within H − 1 moves under any executed
-actions is found by breadth-first search with the rules kernel (nothing here decides a move's
-outcome), and its successors — one per executed action: a node index or a goal / failure marker —
-are stored as int32. A node first reached at depth d is needed only with horizons ≤ H − d, so
-children at depth H are not stored (their value V_0 = 0 is all that is ever read); iteration k
-updates only the nodes of the turn it needs (every path to a turn-i node has length ≡ i mod N, so
-V_k is needed only on turn (H − k) mod N) and among those only the ones at depth ≤ H − k. Nodes
-are renumbered into one block per turn, BFS order inside it, so each update is one contiguous,
-parallel loop. The index from node keys to indices is a dense int32 array when it fits
-(:data:`DENSE_LIMIT_BYTES`; the paper's round-robin task: 4 · 49^4 · 4 B = 92 MB), otherwise an
-open-addressing hash set. Values are float64, double-buffered.
-
-On the paper's task (check_crossing on, eval cap 120 cycles) the limit is 99.09 % at slip 0.05 and
-95.70 % at slip 0.1; robot 1's best first command is ``down`` at both (at slip 0 every first
-command still leads to certain success within the cap). 14,660,696 (state, turn) nodes are
-reachable, the deepest at 103 local moves (so the 480-move horizon cuts nothing), and the curve
-``by_cycle`` is 0 up to 10 cycles, 0.696 / 0.462 at 11 and within 1e-4 of the limit from 21 / 26
-cycles (slip 0.05 / 0.1): the 120-cycle cap does not bind, and the remaining 0.9 % / 4.3 % are
-violations caused by slips that no policy can avoid.
-Without the crossing check (the authors' code's rules): 99.18 % / 96.23 % over 19,777,508 nodes.
-On two cores shared with other work: the search 16–38 s, each slip's value iteration 15–30 s,
-arrays ~650 MB (peak resident set ~0.85 GB). Run ``python -m drrql.limits`` for the JSON.
+Reachable nodes are found by breadth-first search with the rules kernel (nothing here decides a
+move's outcome), their successors stored as int32, renumbered into one block per turn so that each
+update is one contiguous parallel loop over the nodes that turn needs; docs/spec.md §3.11 gives
+the details and the measured limits (paper's task: 99.09 % at slip 0.05, 95.70 % at slip 0.1,
+over 14,660,696 nodes). Run ``python -m drrql.limits`` for the JSON.
 """
 
 from __future__ import annotations
@@ -57,8 +40,6 @@ from __future__ import annotations
 import argparse
 import json
 import numbers
-import resource
-import sys
 import time
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -69,6 +50,7 @@ from numba import njit, prange
 
 from . import rules
 from .constants import ACTION_NAMES, GOAL, N_ACTIONS, OK
+from .results import peak_memory_mb
 from .search import joint_actions
 from .task import HoseTask
 
@@ -579,10 +561,6 @@ def _reachable(
     )
 
 
-def _peak_rss() -> int:
-    return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024  # Linux: KiB
-
-
 def _solve(task: HoseTask, reach: _Reachable, eval_cycles: int, slip: float) -> LimitResult:
     t0 = time.perf_counter()
     n = task.n_robots
@@ -627,7 +605,7 @@ def _solve(task: HoseTask, reach: _Reachable, eval_cycles: int, slip: float) -> 
         cut_by_horizon=reach.cut,
         dense_index=reach.dense,
         memory_bytes=reach.memory_bytes,
-        peak_rss_bytes=_peak_rss(),
+        peak_rss_bytes=int(peak_memory_mb() * 2**20),
         seconds=reach.seconds + iterate_seconds,
         reach_seconds=reach.seconds,
         iterate_seconds=iterate_seconds,
@@ -698,12 +676,10 @@ def main(argv: list[str] | None = None) -> int:
     results = success_limits(task, args.slip, args.eval_cycles)
     out: dict[str, Any] = {}
     for result in results:
-        entry: dict[str, Any] = {"task": repr(task.replace(slip=result.slip))}
-        entry.update(result.to_dict(curve=not args.no_curve))
+        entry = {"task": repr(task.replace(slip=result.slip)), **result.to_dict(not args.no_curve)}
         entry["percent"] = round(100.0 * result.probability, 1)
         out[f"slip_{result.slip:g}"] = entry
-    json.dump(out, sys.stdout, indent=1)
-    sys.stdout.write("\n")
+    print(json.dumps(out, indent=1))
     return 0
 
 

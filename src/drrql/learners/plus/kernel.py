@@ -60,19 +60,14 @@ Wilson bound decides afterwards.
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 from numba import njit
 
 from ...constants import ACTION_DELTAS, GOAL, N_ACTIONS, NONE, OK
-from ...explore import EPSILON_GREEDY, SOFTMAX, greedy, schedule, select
+from ...explore import EPSILON_GREEDY, SOFTMAX, schedule, select
 from ...rules import (
     copy_vertices,
-    decode_state_into,
     encode_state,
-    joint_move_into,
-    local_move_into,
     obstacle_flags,
     reward_of,
     slip_action,
@@ -81,154 +76,21 @@ from ...rules import (
 from ...tables import find_or_insert, find_row
 from ...vetoes import allowed_actions, module_keys, record
 from ..base import FIRST_TRAIN_GOAL, LOCAL_MOVES, TRAIN_GOALS, mark_tip
-from ..round_robin.compose import add_entry
 from ..round_robin.kernel import REPLICATED, UTS_CODE
-
-#: Exploration codes: the paper's two, and directed (optimism).
-DIRECTED = 2
-#: Planning codes.
-PLAN_NONE, PLAN_DYNA, PLAN_PRIORITIZED = 0, 1, 2
-UNKNOWN = -1  # an entry never seen executed
-TERMINAL = -2  # an entry that ended the episode
-ALL_ACTIONS = (1 << N_ACTIONS) - 1
-#: Most edges one local move adds to a robot's model: the entry seen, the entries inferred at
-#: the node (see_safe) and into a new node (infer_into).
-EDGES_PER_MOVE = 1 + 2 * N_ACTIONS
-
-
-class PlusParams(NamedTuple):
-    """Scalar parameters of the drrql-plus kernel (see ``shell.make_plus_params``)."""
-
-    variant: int  # REPLICATED (for the shared evaluation kernels)
-    vetoes: bool
-    gamma: float  # the task's γ (evaluations' returns)
-    plan_gamma: float  # γ_p per local move
-    plan: int
-    budget: int  # nodes swept, or entries replayed, between two turns of a robot
-    threshold: float  # smallest priority that is queued
-    optimism: float  # U: an untried move that aims at no new tip cell
-    caution: float  # the factor on a sweeping bonus whose move no veto pair has proven safe
-    optimism_after_goal: bool  # after the goal: act on the bounded optimistic value (else on Q^e)
-    on_policy_noise: bool  # once its own action slipped: after the goal, act on Q^e
-    greedy_unseen: bool  # greedy policy at a node without a row: value the proven moves
-    infer_safe: bool  # fill entries the robot's own vetoes prove safe (displacement model)
-    exploration: int
-    temp0: float
-    temp_min: float
-    n_episodes: int
-    veto_threshold: float
-    veto_z: float
-    veto_executed: bool  # blame the executed action (read off the displacement), not the command
-    lowest_ties: bool
-
-
-class PlusArrays(NamedTuple):
-    """Every array of a drrql-plus learner; axis 0 is the robot (each robot's part is its own).
-    Rows are nodes, keyed by state code · N + turn."""
-
-    keys: np.ndarray  # (N, slots) int64 hash index of node keys
-    rowmap: np.ndarray  # (N, slots) int64
-    size: np.ndarray  # (N,) int64 rows used
-    q: np.ndarray  # (N, rows, 5) float64 Q^e of executing each action
-    qx: np.ndarray  # (N, rows, 5) float64 Q^x
-    nxt: np.ndarray  # (N, rows, 5) int32 row reached by executing the action, UNKNOWN, TERMINAL
-    rew: np.ndarray  # (N, rows, 5) float32 its reward
-    code: np.ndarray  # (N, rows) int64 the node's state code
-    turn: np.ndarray  # (N, rows) int8 the node's turn (0-based robot to move)
-    flags: np.ndarray  # (N, rows) int8 the mover's obstacle flags in the node's state
-    tip: np.ndarray  # (N, rows) int32 the tip's cell index in the node's state
-    tip_next: np.ndarray  # (N, rows) int32 next row with the same tip cell (−1 none)
-    safe: np.ndarray  # (N, rows) int8 the mover's safe set at robot i's last sight of the node
-    proven: np.ndarray  # (N, rows) int8 … and the actions whose every veto pair has succeeded
-    taken: np.ndarray  # (N, rows) int8 actions the robot commanded at its node this episode
-    pred_head: np.ndarray  # (N, rows) int32 first edge into the row (−1 none)
-    edge_row: np.ndarray  # (N, edges) int32 the predecessor row of an edge
-    edge_next: np.ndarray  # (N, edges) int32 next edge into the same row
-    edge_count: np.ndarray  # (N,) int64 edges used
-    heap_row: np.ndarray  # (N, rows) int32 priority queue of rows (binary max-heap)
-    heap_pri: np.ndarray  # (N, rows) float64
-    heap_size: np.ndarray  # (N,) int64
-    heap_pos: np.ndarray  # (N, rows) int32 a row's place in the heap (−1 when absent)
-    tip_count: np.ndarray  # (N, cells) int32 each robot's count of tip cells seen
-    tip_head: np.ndarray  # (N, cells) int32 first row with that tip cell (−1 none)
-    goal_cell: np.ndarray  # (N,) int64 the tip cell where robot i saw the goal reward (−1 none)
-    slips: np.ndarray  # (N, 2) int64 own moves, own moves executed other than commanded
-    own_exec: np.ndarray  # (N, 5, 5) int64 own moves commanded c and executed b
-    team_fails: np.ndarray  # (N, N, keys, 5) int32 robot i's model of robot j's veto failures
-    team_tries: np.ndarray  # (N, N, keys, 5) int32 … and tries
-    veto_fails: np.ndarray  # (N, keys, 5) int32 the robot's own vetoes
-    veto_tries: np.ndarray  # (N, keys, 5) int32
-    veto_base: np.ndarray  # (modules,) int64
-    veto_noisy: np.ndarray  # (N,) bool the robot has seen its own action slip
-    tip_seen: np.ndarray  # (2w+1, 2h+1) bool
-    counters: np.ndarray  # (N_COUNTERS,) int64
-    disc: np.ndarray  # (D, 2) int64 the offset of each digit of a state code
-    disc_index: np.ndarray  # (2R+1, 2R+1) int64 the digit of each offset (−1 outside the disc)
-
-
-# --------------------------------------------------------------------------- the priority queue
-
-
-@njit(cache=True, inline="always")
-def _swap(a, i, x, y):
-    rx, ry = a.heap_row[i, x], a.heap_row[i, y]
-    a.heap_row[i, x], a.heap_row[i, y] = ry, rx
-    px, py = a.heap_pri[i, x], a.heap_pri[i, y]
-    a.heap_pri[i, x], a.heap_pri[i, y] = py, px
-    a.heap_pos[i, ry] = x
-    a.heap_pos[i, rx] = y
-
-
-@njit(cache=True)
-def heap_push(a, i, row, priority):
-    """Raise ``row`` to ``priority`` in robot i's queue (insert it when absent)."""
-    pos = a.heap_pos[i, row]
-    if pos >= 0:
-        if priority <= a.heap_pri[i, pos]:
-            return
-        a.heap_pri[i, pos] = priority
-    else:
-        pos = a.heap_size[i]
-        a.heap_size[i] = pos + 1
-        a.heap_row[i, pos] = row
-        a.heap_pri[i, pos] = priority
-        a.heap_pos[i, row] = pos
-    while pos > 0:
-        parent = (pos - 1) // 2
-        if a.heap_pri[i, parent] >= a.heap_pri[i, pos]:
-            break
-        _swap(a, i, parent, pos)
-        pos = parent
-
-
-@njit(cache=True)
-def heap_pop(a, i) -> int:
-    """Remove and return the row of highest priority from robot i's queue (−1 when empty)."""
-    n = a.heap_size[i]
-    if n == 0:
-        return -1
-    top = a.heap_row[i, 0]
-    n -= 1
-    a.heap_size[i] = n
-    a.heap_pos[i, top] = -1
-    if n > 0:
-        last = a.heap_row[i, n]
-        a.heap_row[i, 0] = last
-        a.heap_pri[i, 0] = a.heap_pri[i, n]
-        a.heap_pos[i, last] = 0
-        pos = 0
-        while True:
-            left, right, best = 2 * pos + 1, 2 * pos + 2, pos
-            if left < n and a.heap_pri[i, left] > a.heap_pri[i, best]:
-                best = left
-            if right < n and a.heap_pri[i, right] > a.heap_pri[i, best]:
-                best = right
-            if best == pos:
-                break
-            _swap(a, i, pos, best)
-            pos = best
-    return top
-
+from .arrays import (
+    ALL_ACTIONS,
+    DIRECTED,
+    EDGES_PER_MOVE,
+    PLAN_DYNA,
+    PLAN_NONE,
+    PLAN_PRIORITIZED,
+    TERMINAL,
+    UNKNOWN,
+    PlusArrays,
+    PlusParams,
+    heap_pop,
+    heap_push,
+)
 
 # --------------------------------------------------------------------------- values
 
@@ -766,216 +628,6 @@ def train_episodes(lay, disc_index, start, p, first_episode, last_episode, rng, 
     return last_episode
 
 
-@njit(cache=True)
-def predict_executed(
-    arrays, p, owner, row, action, code, prob, is_terminal, codes, probs, terminal, m
-):
-    """drrql-plus's prediction for the composition (Eq. 15): commanding ``action`` at robot
-    ``owner``'s row executes each b with probability (1 − p̂)[b = action] + p̂/5, and each
-    executed b leads where the robot saw it lead. An entry never seen leads to a UTS when the
-    mover's vetoes forbid it, else to the node its displacement gives (with ``infer_safe``; else
-    it keeps the state, as the composition does for a state without a row)."""
-    if row < 0 or (not p.infer_safe and arrays.nxt[owner, row, action] == UNKNOWN):
-        return add_entry(codes, probs, terminal, m, code, prob, is_terminal)
-    p_slip = slip_estimate(arrays, owner)
-    for b in range(N_ACTIONS):
-        share = prob * ((1.0 - p_slip) * (b == action) + p_slip / N_ACTIONS)
-        if share == 0.0:
-            continue
-        nxt = arrays.nxt[owner, row, b]
-        if nxt == UNKNOWN:
-            moved = code
-            if p.infer_safe:
-                if not (arrays.safe[owner, row] >> b & 1):
-                    m = add_entry(codes, probs, terminal, m, UTS_CODE, share, True)
-                    continue
-                moved = displaced_code(arrays, code, arrays.turn[owner, row], b)
-            if moved < 0:
-                m = add_entry(codes, probs, terminal, m, UTS_CODE, share, True)
-            else:
-                m = add_entry(codes, probs, terminal, m, moved, share, False)
-        elif nxt == TERMINAL:
-            m = add_entry(codes, probs, terminal, m, UTS_CODE, share, True)
-        else:
-            m = add_entry(codes, probs, terminal, m, arrays.code[owner, nxt], share, False)
-    return m
-
-
-# --------------------------------------------------------------------------- greedy policies
-
-
-@njit(cache=True)
-def unseen_node_values(a, i, verts, code, p, lay, disc_index, scratch, values) -> int:
-    """Robot i's greedy values at its own node (``code``, turn i) that it has no row for: the
-    safe set from its vetoes and the node's obstacle flags, and for each action its modules
-    prove safe (``infer_safe``) the value of where its displacement leads — R_goal onto the goal
-    cell it saw, γ_p · V^e of a node it has a row for — else 0, as an unknown entry
-    (``greedy_unseen``; else 0 throughout). Returns the safe set; ``values`` (5,) is filled."""
-    n = lay.n_robots
-    flags = obstacle_flags(verts, i, lay, scratch, True)
-    allowed = ALL_ACTIONS
-    if p.vetoes:
-        allowed = allowed_actions(
-            a.veto_fails, a.veto_tries, a.veto_base, i, verts, flags, lay, disc_index,
-            p.veto_threshold, p.veto_z, a.veto_noisy[i],
-        )  # fmt: skip
-    values[:] = 0.0
-    if not p.greedy_unseen:
-        return allowed
-    keys = module_keys(verts, i, flags, lay, disc_index, a.veto_base)
-    p_slip = slip_estimate(a, i)
-    goal = a.goal_cell[i]
-    for b in range(N_ACTIONS):
-        if not (allowed >> b & 1):
-            continue
-        proven = True
-        for m in range(len(keys)):
-            if b != NONE and a.veto_tries[i, keys[m], b] <= a.veto_fails[i, keys[m], b]:
-                proven = False
-        if not proven:
-            continue
-        if goal >= 0 and i == n - 1 and b != NONE:
-            x = verts[n, 0] + ACTION_DELTAS[b, 0]
-            y = verts[n, 1] + ACTION_DELTAS[b, 1]
-            if (x + lay.half_width) * (2 * lay.half_height + 1) + y + lay.half_height == goal:
-                values[b] = lay.goal_reward
-                continue
-        moved = displaced_code(a, code, i, b)
-        if moved < 0:
-            continue
-        row = find_row(a.keys, a.rowmap, i, moved * n + (i + 1) % n)
-        if row >= 0:
-            values[b] = p.plan_gamma * node_values(a, i, row, p, p_slip, lay)[0]
-    return allowed
-
-
-@njit(cache=True)
-def greedy_plus(a, p, verts, code, i, lay, disc_index, scratch, values, rng) -> int:
-    """Robot i's greedy action at its own node: the argmax of Q^e over its safe actions, ties to
-    the lowest (:func:`unseen_node_values` at a node it has no row for)."""
-    row = find_row(a.keys, a.rowmap, i, code * lay.n_robots + i)
-    if row < 0:
-        allowed = unseen_node_values(a, i, verts, code, p, lay, disc_index, scratch, values)
-        return greedy(values, allowed, rng, True)
-    allowed = ALL_ACTIONS
-    if p.vetoes:
-        allowed = allowed_actions(
-            a.veto_fails, a.veto_tries, a.veto_base, i, verts, a.flags[i, row], lay, disc_index,
-            p.veto_threshold, p.veto_z, a.veto_noisy[i],
-        )  # fmt: skip
-    return greedy(a.q[i, row], allowed, rng, True)
-
-
-@njit(cache=True)
-def evaluate_round_robin_plus(lay, disc_index, start, p, max_cycles, rng, a):
-    """One greedy round-robin episode without learning: (return on the local clock, outcome,
-    moves), as the D-RR-QL family's evaluation but with :func:`greedy_plus`."""
-    n = lay.n_robots
-    verts = start.copy()
-    new = np.empty_like(start)
-    scratch = np.empty_like(start)
-    values = np.zeros(N_ACTIONS)
-    code = encode_state(verts, lay, disc_index)
-    ret, discount, outcome, moves = 0.0, 1.0, OK, 0
-    for t in range(max_cycles * n):
-        i = t % n
-        action = greedy_plus(a, p, verts, code, i, lay, disc_index, scratch, values, rng)
-        executed = slip_action(action, lay, rng)
-        outcome, bits = local_move_into(verts, i, executed, lay, new)
-        ret += discount * reward_of(outcome, bits, lay)
-        discount *= p.gamma
-        moves += 1
-        if outcome != OK:
-            break
-        copy_vertices(new, verts)
-        code = encode_state(verts, lay, disc_index)
-    return ret, outcome, moves
-
-
-@njit(cache=True)
-def composed_actions_plus(lay, disc, disc_index, p, code0, a, actions, buffers):
-    """The composed joint action at ``code0`` (Eq. 15, as :mod:`..round_robin.compose`) with
-    drrql-plus's prediction (:func:`predict_executed`) and, at a predicted state robot i has no
-    row for, :func:`unseen_node_values`."""
-    codes, probs, terminal, codes2, probs2, terminal2, rows, verts, scratch = buffers
-    n = lay.n_robots
-    m = 1
-    codes[0], probs[0], terminal[0] = code0, 1.0, False
-    values = np.zeros(N_ACTIONS)
-    seen = np.zeros(N_ACTIONS)
-    for i in range(n):
-        allowed = ALL_ACTIONS
-        values[:] = 0.0
-        live = 0
-        for j in range(m):
-            rows[j] = -1
-            if terminal[j]:
-                continue
-            live += 1
-            decode_state_into(codes[j], lay, disc, verts)
-            row = find_row(a.keys, a.rowmap, i, codes[j] * n + i)
-            rows[j] = row
-            if row >= 0:
-                if p.vetoes:
-                    allowed &= allowed_actions(
-                        a.veto_fails, a.veto_tries, a.veto_base, i, verts, a.flags[i, row], lay,
-                        disc_index, p.veto_threshold, p.veto_z, a.veto_noisy[i],
-                    )  # fmt: skip
-                for b in range(N_ACTIONS):
-                    values[b] += probs[j] * a.q[i, row, b]
-            else:
-                allowed &= unseen_node_values(
-                    a, i, verts, codes[j], p, lay, disc_index, scratch, seen
-                )
-                for b in range(N_ACTIONS):
-                    values[b] += probs[j] * seen[b]
-        best = NONE
-        if live > 0:
-            top = -np.inf
-            for b in range(N_ACTIONS):
-                if allowed >> b & 1 and values[b] > top:
-                    top, best = values[b], b
-        actions[i] = best
-        m2 = 0
-        for j in range(m):
-            if terminal[j]:
-                m2 = add_entry(codes2, probs2, terminal2, m2, codes[j], probs[j], True)
-            else:
-                m2 = predict_executed(
-                    a, p, i, rows[j], best, codes[j], probs[j], False, codes2, probs2, terminal2,
-                    m2,
-                )  # fmt: skip
-        for j in range(m2):
-            codes[j], probs[j], terminal[j] = codes2[j], probs2[j], terminal2[j]
-        m = m2
-
-
-@njit(cache=True)
-def evaluate_composed_plus(lay, disc, disc_index, start, p, max_steps, rng, a, buffers):
-    """One episode of the composed joint policy (:func:`composed_actions_plus`): (return
-    Σ γ^{N·j} r_j, outcome, joint steps)."""
-    n = lay.n_robots
-    verts = start.copy()
-    new = np.empty_like(start)
-    actions = np.empty(n, dtype=np.int64)
-    executed = np.empty(n, dtype=np.int64)
-    gamma_n = p.gamma**n
-    ret, discount, outcome, steps = 0.0, 1.0, OK, 0
-    for _ in range(max_steps):
-        code = encode_state(verts, lay, disc_index)
-        composed_actions_plus(lay, disc, disc_index, p, code, a, actions, buffers)
-        for r in range(n):
-            executed[r] = slip_action(actions[r], lay, rng)
-        outcome, bits = joint_move_into(verts, executed, lay, new)
-        ret += discount * reward_of(outcome, bits, lay)
-        discount *= gamma_n
-        steps += 1
-        if outcome != OK:
-            break
-        copy_vertices(new, verts)
-    return ret, outcome, steps
-
-
 __all__ = [
     "DIRECTED",
     "EPSILON_GREEDY",
@@ -986,8 +638,5 @@ __all__ = [
     "SOFTMAX",
     "PlusArrays",
     "PlusParams",
-    "evaluate_composed_plus",
-    "evaluate_round_robin_plus",
-    "predict_executed",
     "train_episodes",
 ]

@@ -19,6 +19,7 @@ from ...tables import SparseTable
 from ...vetoes import check_key_layout, key_layout, new_vetoes
 from ..base import TrainingRecord
 from ..round_robin.compose import message_buffers
+from .greedy import evaluate_composed_plus, evaluate_round_robin_plus
 from .kernel import (
     DIRECTED,
     EDGES_PER_MOVE,
@@ -29,8 +30,6 @@ from .kernel import (
     UNKNOWN,
     PlusArrays,
     PlusParams,
-    evaluate_composed_plus,
-    evaluate_round_robin_plus,
     train_episodes,
 )
 

@@ -1,0 +1,245 @@
+"""drrql-plus's greedy policies (docs/spec.md §6): the round-robin one and the composed joint
+policy (Eq. 15 with the learned executed-action model, :func:`predict_executed`). At a node a
+robot has no row for, each move its vetoes prove safe is valued by where it leads
+(:func:`unseen_node_values`) instead of 0 for every action.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ...constants import ACTION_DELTAS, N_ACTIONS, NONE, OK
+from ...explore import greedy
+from ...rules import (
+    copy_vertices,
+    decode_state_into,
+    encode_state,
+    joint_move_into,
+    local_move_into,
+    obstacle_flags,
+    reward_of,
+    slip_action,
+)
+from ...tables import find_row
+from ...vetoes import allowed_actions, module_keys
+from ..round_robin.compose import add_entry
+from ..round_robin.kernel import UTS_CODE
+from .kernel import (
+    ALL_ACTIONS,
+    TERMINAL,
+    UNKNOWN,
+    displaced_code,
+    node_values,
+    slip_estimate,
+)
+
+
+@njit(cache=True)
+def predict_executed(
+    arrays, p, owner, row, action, code, prob, is_terminal, codes, probs, terminal, m
+):
+    """drrql-plus's prediction for the composition (Eq. 15): commanding ``action`` at robot
+    ``owner``'s row executes each b with probability (1 − p̂)[b = action] + p̂/5, and each
+    executed b leads where the robot saw it lead. An entry never seen leads to a UTS when the
+    mover's vetoes forbid it, else to the node its displacement gives (with ``infer_safe``; else
+    it keeps the state, as the composition does for a state without a row)."""
+    if row < 0 or (not p.infer_safe and arrays.nxt[owner, row, action] == UNKNOWN):
+        return add_entry(codes, probs, terminal, m, code, prob, is_terminal)
+    p_slip = slip_estimate(arrays, owner)
+    for b in range(N_ACTIONS):
+        share = prob * ((1.0 - p_slip) * (b == action) + p_slip / N_ACTIONS)
+        if share == 0.0:
+            continue
+        nxt = arrays.nxt[owner, row, b]
+        if nxt == UNKNOWN:
+            moved = code
+            if p.infer_safe:
+                if not (arrays.safe[owner, row] >> b & 1):
+                    m = add_entry(codes, probs, terminal, m, UTS_CODE, share, True)
+                    continue
+                moved = displaced_code(arrays, code, arrays.turn[owner, row], b)
+            if moved < 0:
+                m = add_entry(codes, probs, terminal, m, UTS_CODE, share, True)
+            else:
+                m = add_entry(codes, probs, terminal, m, moved, share, False)
+        elif nxt == TERMINAL:
+            m = add_entry(codes, probs, terminal, m, UTS_CODE, share, True)
+        else:
+            m = add_entry(codes, probs, terminal, m, arrays.code[owner, nxt], share, False)
+    return m
+
+
+# --------------------------------------------------------------------------- greedy policies
+
+
+@njit(cache=True)
+def unseen_node_values(a, i, verts, code, p, lay, disc_index, scratch, values) -> int:
+    """Robot i's greedy values at its own node (``code``, turn i) that it has no row for: the
+    safe set from its vetoes and the node's obstacle flags, and for each action its modules
+    prove safe (``infer_safe``) the value of where its displacement leads — R_goal onto the goal
+    cell it saw, γ_p · V^e of a node it has a row for — else 0, as an unknown entry
+    (``greedy_unseen``; else 0 throughout). Returns the safe set; ``values`` (5,) is filled."""
+    n = lay.n_robots
+    flags = obstacle_flags(verts, i, lay, scratch, True)
+    allowed = ALL_ACTIONS
+    if p.vetoes:
+        allowed = allowed_actions(
+            a.veto_fails, a.veto_tries, a.veto_base, i, verts, flags, lay, disc_index,
+            p.veto_threshold, p.veto_z, a.veto_noisy[i],
+        )  # fmt: skip
+    values[:] = 0.0
+    if not p.greedy_unseen:
+        return allowed
+    keys = module_keys(verts, i, flags, lay, disc_index, a.veto_base)
+    p_slip = slip_estimate(a, i)
+    goal = a.goal_cell[i]
+    for b in range(N_ACTIONS):
+        if not (allowed >> b & 1):
+            continue
+        proven = True
+        for m in range(len(keys)):
+            if b != NONE and a.veto_tries[i, keys[m], b] <= a.veto_fails[i, keys[m], b]:
+                proven = False
+        if not proven:
+            continue
+        if goal >= 0 and i == n - 1 and b != NONE:
+            x = verts[n, 0] + ACTION_DELTAS[b, 0]
+            y = verts[n, 1] + ACTION_DELTAS[b, 1]
+            if (x + lay.half_width) * (2 * lay.half_height + 1) + y + lay.half_height == goal:
+                values[b] = lay.goal_reward
+                continue
+        moved = displaced_code(a, code, i, b)
+        if moved < 0:
+            continue
+        row = find_row(a.keys, a.rowmap, i, moved * n + (i + 1) % n)
+        if row >= 0:
+            values[b] = p.plan_gamma * node_values(a, i, row, p, p_slip, lay)[0]
+    return allowed
+
+
+@njit(cache=True)
+def greedy_plus(a, p, verts, code, i, lay, disc_index, scratch, values, rng) -> int:
+    """Robot i's greedy action at its own node: the argmax of Q^e over its safe actions, ties to
+    the lowest (:func:`unseen_node_values` at a node it has no row for)."""
+    row = find_row(a.keys, a.rowmap, i, code * lay.n_robots + i)
+    if row < 0:
+        allowed = unseen_node_values(a, i, verts, code, p, lay, disc_index, scratch, values)
+        return greedy(values, allowed, rng, True)
+    allowed = ALL_ACTIONS
+    if p.vetoes:
+        allowed = allowed_actions(
+            a.veto_fails, a.veto_tries, a.veto_base, i, verts, a.flags[i, row], lay, disc_index,
+            p.veto_threshold, p.veto_z, a.veto_noisy[i],
+        )  # fmt: skip
+    return greedy(a.q[i, row], allowed, rng, True)
+
+
+@njit(cache=True)
+def evaluate_round_robin_plus(lay, disc_index, start, p, max_cycles, rng, a):
+    """One greedy round-robin episode without learning: (return on the local clock, outcome,
+    moves), as the D-RR-QL family's evaluation but with :func:`greedy_plus`."""
+    n = lay.n_robots
+    verts = start.copy()
+    new = np.empty_like(start)
+    scratch = np.empty_like(start)
+    values = np.zeros(N_ACTIONS)
+    code = encode_state(verts, lay, disc_index)
+    ret, discount, outcome, moves = 0.0, 1.0, OK, 0
+    for t in range(max_cycles * n):
+        i = t % n
+        action = greedy_plus(a, p, verts, code, i, lay, disc_index, scratch, values, rng)
+        executed = slip_action(action, lay, rng)
+        outcome, bits = local_move_into(verts, i, executed, lay, new)
+        ret += discount * reward_of(outcome, bits, lay)
+        discount *= p.gamma
+        moves += 1
+        if outcome != OK:
+            break
+        copy_vertices(new, verts)
+        code = encode_state(verts, lay, disc_index)
+    return ret, outcome, moves
+
+
+@njit(cache=True)
+def composed_actions_plus(lay, disc, disc_index, p, code0, a, actions, buffers):
+    """The composed joint action at ``code0`` (Eq. 15, as :mod:`..round_robin.compose`) with
+    drrql-plus's prediction (:func:`predict_executed`) and, at a predicted state robot i has no
+    row for, :func:`unseen_node_values`."""
+    codes, probs, terminal, codes2, probs2, terminal2, rows, verts, scratch = buffers
+    n = lay.n_robots
+    m = 1
+    codes[0], probs[0], terminal[0] = code0, 1.0, False
+    values = np.zeros(N_ACTIONS)
+    seen = np.zeros(N_ACTIONS)
+    for i in range(n):
+        allowed = ALL_ACTIONS
+        values[:] = 0.0
+        live = 0
+        for j in range(m):
+            rows[j] = -1
+            if terminal[j]:
+                continue
+            live += 1
+            decode_state_into(codes[j], lay, disc, verts)
+            row = find_row(a.keys, a.rowmap, i, codes[j] * n + i)
+            rows[j] = row
+            if row >= 0:
+                if p.vetoes:
+                    allowed &= allowed_actions(
+                        a.veto_fails, a.veto_tries, a.veto_base, i, verts, a.flags[i, row], lay,
+                        disc_index, p.veto_threshold, p.veto_z, a.veto_noisy[i],
+                    )  # fmt: skip
+                for b in range(N_ACTIONS):
+                    values[b] += probs[j] * a.q[i, row, b]
+            else:
+                allowed &= unseen_node_values(
+                    a, i, verts, codes[j], p, lay, disc_index, scratch, seen
+                )
+                for b in range(N_ACTIONS):
+                    values[b] += probs[j] * seen[b]
+        best = NONE
+        if live > 0:
+            top = -np.inf
+            for b in range(N_ACTIONS):
+                if allowed >> b & 1 and values[b] > top:
+                    top, best = values[b], b
+        actions[i] = best
+        m2 = 0
+        for j in range(m):
+            if terminal[j]:
+                m2 = add_entry(codes2, probs2, terminal2, m2, codes[j], probs[j], True)
+            else:
+                m2 = predict_executed(
+                    a, p, i, rows[j], best, codes[j], probs[j], False, codes2, probs2, terminal2,
+                    m2,
+                )  # fmt: skip
+        for j in range(m2):
+            codes[j], probs[j], terminal[j] = codes2[j], probs2[j], terminal2[j]
+        m = m2
+
+
+@njit(cache=True)
+def evaluate_composed_plus(lay, disc, disc_index, start, p, max_steps, rng, a, buffers):
+    """One episode of the composed joint policy (:func:`composed_actions_plus`): (return
+    Σ γ^{N·j} r_j, outcome, joint steps)."""
+    n = lay.n_robots
+    verts = start.copy()
+    new = np.empty_like(start)
+    actions = np.empty(n, dtype=np.int64)
+    executed = np.empty(n, dtype=np.int64)
+    gamma_n = p.gamma**n
+    ret, discount, outcome, steps = 0.0, 1.0, OK, 0
+    for _ in range(max_steps):
+        code = encode_state(verts, lay, disc_index)
+        composed_actions_plus(lay, disc, disc_index, p, code, a, actions, buffers)
+        for r in range(n):
+            executed[r] = slip_action(actions[r], lay, rng)
+        outcome, bits = joint_move_into(verts, executed, lay, new)
+        ret += discount * reward_of(outcome, bits, lay)
+        discount *= gamma_n
+        steps += 1
+        if outcome != OK:
+            break
+        copy_vertices(new, verts)
+    return ret, outcome, steps
