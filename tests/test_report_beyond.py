@@ -14,7 +14,7 @@ from drrql import limits, report
 from drrql.config import RunConfig
 from drrql.layouts import layout_fields
 from drrql.report import beyond
-from drrql.results import load_results
+from drrql.results import Group, Run, load_results
 
 TINY = {
     "eval_start": 100,
@@ -100,3 +100,30 @@ def test_task_names():
     assert beyond.task_name(config({"slip": 0.05})) == "paper slip 0.05"
     assert beyond.task_name(config(layout_fields("tight-hose"))) == "tight-hose"
     assert beyond.task_name(config(TINY)) == "custom"
+
+
+def _run(seed: int, outcomes: list[tuple[int, str]], at_points: dict[str, float]) -> Run:
+    rows = [
+        {
+            "episode": e,
+            "policy": "round_robin",
+            "return": 0.0,
+            "outcome": o,
+            "length": 1,
+            "cycles": 1,
+        }
+        for e, o in outcomes
+    ]
+    manifest = {"train_seconds_at_points": at_points}
+    return Run(f"s{seed}", Path("."), manifest, rows, [], "x", "paper", "drrql-plus", 200, seed)
+
+
+def test_success_and_time_by_hand():
+    """Seed 0: 3 of 4 at the last point (200), first goal at 100 after 1.5 s of training; seed 1:
+    no goal, so no time."""
+    s0 = _run(0, [(100, "goal"), (100, "bounds")] + [(200, "goal")] * 3 + [(200, "collision")],
+              {"100": 1.5, "200": 3.0})  # fmt: skip
+    s1 = _run(1, [(100, "bounds")] * 2 + [(200, "bounds")] * 4, {"100": 1.0, "200": 2.0})
+    group = Group("x", "paper", 200, (s0, s1))
+    assert beyond.success_at_end(group, "round_robin") == ([0.75, 0.0], 4)
+    assert beyond.seconds_to_first_goal(group, "round_robin") == [1.5, None]

@@ -190,6 +190,16 @@ def _rehash(old_keys, old_rowmap, new_keys, new_rowmap):
             new_rowmap[owner, slot] = old_rowmap[owner, s]
 
 
+def _rehashed(keys: np.ndarray, rowmap: np.ndarray, need: int) -> tuple[np.ndarray, np.ndarray]:
+    """A hash index of the next power of two ≥ 4 · ``need`` slots per owner (load below one half
+    for ``need`` keys) holding every entry of (``keys``, ``rowmap``)."""
+    slots = 1 << int(np.ceil(np.log2(4 * need)))
+    new_keys = np.full((keys.shape[0], slots), EMPTY, dtype=np.int64)
+    new_rowmap = np.full((keys.shape[0], slots), EMPTY, dtype=np.int64)
+    _rehash(keys, rowmap, new_keys, new_rowmap)
+    return new_keys, new_rowmap
+
+
 @njit(cache=True)
 def insert_in_order(keys, rowmap, size, owner, codes) -> int:
     """Insert ``codes`` into ``owner``'s empty index as rows 0, 1, …; returns the position of
@@ -258,11 +268,7 @@ class SparseTable:
                 self.payload[name] = new
             grew = True
         if 2 * need > self.keys.shape[1]:
-            slots = 1 << int(np.ceil(np.log2(4 * need)))
-            keys = np.full((self.owners, slots), EMPTY, dtype=np.int64)
-            rowmap = np.full((self.owners, slots), EMPTY, dtype=np.int64)
-            _rehash(self.keys, self.rowmap, keys, rowmap)
-            self.keys, self.rowmap = keys, rowmap
+            self.keys, self.rowmap = _rehashed(self.keys, self.rowmap, need)
             grew = True
         return grew
 
@@ -426,11 +432,7 @@ class RowTable:
             self._fill_to(max(need, min(self._buf.shape[1], self._filled + ahead)))
             grew = True
         if not self.direct and 2 * need > self.keys.shape[1]:
-            slots = 1 << int(np.ceil(np.log2(4 * need)))
-            keys = np.full((self.owners, slots), EMPTY, dtype=np.int64)
-            rowmap = np.full((self.owners, slots), EMPTY, dtype=np.int64)
-            _rehash(self.keys, self.rowmap, keys, rowmap)
-            self.keys, self.rowmap = keys, rowmap
+            self.keys, self.rowmap = _rehashed(self.keys, self.rowmap, need)
             grew = True
         return grew
 

@@ -36,6 +36,7 @@ import numpy as np
 
 from ..config import RunConfig
 from ..errors import ConfigError
+from ..learners.base import TrainingRecord
 from .agreement import PROTOCOL_NAME
 from .messages import CONTROL_KINDS, Counts, Msg, baton_of, state_of
 from .robot import COORDINATOR, HELLO, WORLD, own_arrays, robot_main, robot_name
@@ -562,8 +563,9 @@ def _ray_actor() -> Any:
     return Member
 
 
-class DistributedLearner:
-    """A learner whose robots are a :class:`Team`'s processes (see the module docstring)."""
+class DistributedLearner(TrainingRecord):
+    """A learner whose robots are a :class:`Team`'s processes (see the module docstring); the
+    record's counters are the team's, gathered after each job."""
 
     POLICIES: tuple[str, ...] = ("round_robin", "composed")
 
@@ -597,25 +599,6 @@ class DistributedLearner:
         )
         rng.bit_generator.state = state_of(baton)
         return ret, outcome, length
-
-    @property
-    def tip_cells(self) -> int:
-        from ..learners.base import TIP_CELLS
-
-        return int(self.counters[TIP_CELLS])
-
-    @property
-    def local_moves(self) -> int:
-        from ..learners.base import LOCAL_MOVES
-
-        return int(self.counters[LOCAL_MOVES])
-
-    @property
-    def first_train_goal(self) -> int:
-        from ..learners.base import FIRST_TRAIN_GOAL
-
-        first = int(self.counters[FIRST_TRAIN_GOAL])
-        return first + 1 if first >= 0 else -1
 
     def _gathered(self) -> tuple[Any, Any]:
         if self._state is None:
