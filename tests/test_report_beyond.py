@@ -100,6 +100,9 @@ def test_task_names():
     assert beyond.task_name(config({"slip": 0.05})) == "paper slip 0.05"
     assert beyond.task_name(config(layout_fields("tight-hose"))) == "tight-hose"
     assert beyond.task_name(config(TINY)) == "custom"
+    authors = RunConfig.from_overrides({}, "authors-code").to_dict()
+    assert beyond.task_name(authors, "authors-code") == "paper"  # the preset's own task
+    assert beyond.task_name(authors) == "custom"
 
 
 def _run(seed: int, outcomes: list[tuple[int, str]], at_points: dict[str, float]) -> Run:

@@ -49,7 +49,8 @@ _NOT_INGREDIENTS = ("episodes", "eval_every", "eval_start", "eval_episodes", "ev
 def wanted(results: Results) -> bool:
     """Whether the folder holds a group this section is about."""
     return any(
-        g.learner == "drrql-plus" or task_name(_config(g)) != "paper" for g in results.groups
+        g.learner == "drrql-plus" or task_name(_config(g), g.preset) != "paper"
+        for g in results.groups
     )
 
 
@@ -57,9 +58,9 @@ def _config(group: Group) -> dict[str, Any]:
     return group.runs[0].manifest.get("config", {})
 
 
-def task_name(config: dict[str, Any]) -> str:
-    """The shipped layout whose fields the task holds ("paper" for the default task, "custom"
-    when none matches), with ``slip p`` when it slips."""
+def task_name(config: dict[str, Any], preset: str = "paper") -> str:
+    """The shipped layout whose fields the task holds under ``preset`` ("paper" for the default
+    task, "custom" when none matches), with ``slip p`` when it slips."""
     from ..config import RunConfig
     from ..layouts import layout_fields, layout_names
 
@@ -69,7 +70,7 @@ def task_name(config: dict[str, Any]) -> str:
     candidates: dict[str, dict[str, Any]] = {"paper": {}}
     candidates |= {name: layout_fields(name) for name in layout_names()}
     for name, fields in candidates.items():
-        shipped = RunConfig.from_overrides(fields).to_dict()["task"]
+        shipped = RunConfig.from_overrides(fields, preset).to_dict()["task"]
         shipped.pop("slip", None)
         if shipped == task:
             return name + suffix
@@ -193,7 +194,7 @@ def section(
     columns: dict[str, None] = {}
     for g in results.groups:
         config = _config(g)
-        task = task_name(config)
+        task = task_name(config, g.preset)
         columns[task] = None
         cycles = int(config.get("learner", {}).get("eval_cycles", 120))
         seeds = list(g.seeds)
