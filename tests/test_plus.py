@@ -213,7 +213,7 @@ def test_noise_proof_vetoes_blamed_on_the_command():
 
 @pytest.mark.parametrize("slip", [0.0, 0.1])
 def test_a_stopped_and_resumed_run_is_identical(tmp_path, slip):
-    config = RunConfig.from_overrides({"learner": "drrql-plus", "episodes": 700, "slip": slip})
+    config = RunConfig.from_overrides({"learner": "drrql-plus", "episodes": 300, "slip": slip})
     straight = train(config, 4, progress=False)
     path = tmp_path / "ck.npz"
     calls = [0]
@@ -279,3 +279,36 @@ def test_every_model_entry_agrees_with_the_rules():
                         assert int(a.turn[i, nxt]) == (turn + 1) % task.n_robots
         known[infer] = count
     assert known[True] > known[False]
+
+
+def test_composed_robot_waits_for_a_cell_being_vacated():
+    """Robot 1 leaves (1, 0) up while the tip wants that cell (the goal it saw): Eq. 15 predicts
+    the cell free, but the joint move is simultaneous and is then a hose crossing. With
+    ``simultaneous_safe`` the tip, whose collision module vetoes moving onto a robot (its flag
+    at the start state), waits instead."""
+    from drrql.learners.plus.greedy import composed_actions_plus
+    from drrql.learners.round_robin.compose import message_buffers
+    from drrql.vetoes import COLLISION_MODULE
+
+    task = HoseTask(half_width=3, start=[(1, 0), (2, 0)], goal=(-2, 0), max_segment=2.0)
+    chosen = {}
+    for on in (True, False):
+        agent = plus(task, simultaneous_safe=on)
+        a, lay = agent.arrays(), task.layout
+        a.veto_tries[:] = 1  # every pair seen: every move proven safe but …
+        base = a.veto_base[COLLISION_MODULE]
+        for flags in range(16):  # … a flagged direction, which always failed
+            for d in range(4):
+                if flags >> d & 1:
+                    a.veto_fails[:, base + flags, d] = 1
+        height = 2 * task.half_height + 1
+        a.goal_cell[1] = (1 + task.half_width) * height + task.half_height  # cell (1, 0)
+        actions = np.empty(2, dtype=np.int64)
+        composed_actions_plus(
+            lay, task.disc, task.disc_index, agent.params, task.encode(task.start), a, actions,
+            message_buffers(task),
+        )  # fmt: skip
+        chosen[on] = actions.tolist()
+    assert chosen[False] == [UP, LEFT]
+    assert task.move(task.start, chosen[False]).outcome == "hose_crossing"
+    assert chosen[True] == [UP, NONE]

@@ -126,6 +126,10 @@ class LearnerConfig:
     greedy_unseen: bool = True
     """drrql-plus: the greedy policies, at a node the robot has no row for, value each move its
     vetoes prove safe by where its displacement leads (instead of 0 for every action)."""
+    simultaneous_safe: bool = True
+    """drrql-plus, composed policy: each robot's action must also pass its collision module at
+    the joint step's start state, so that it is safe whether or not the robots composed before
+    it have moved yet (the joint move is simultaneous; Eq. 15 predicts them as done)."""
     veto_executed: bool = True
     """drrql-plus: a failure is blamed on the action the robot saw itself execute (its
     displacement), not the one it commanded; the rules being deterministic given the executed
@@ -202,7 +206,7 @@ class LearnerConfig:
         for name in (
             "watkins", "optimistic", "update_on_failure", "goal_bootstrap", "directed",
             "noise_proof_vetoes", "veto_executed", "optimism_after_goal", "on_policy_noise",
-            "infer_safe", "greedy_unseen",
+            "infer_safe", "greedy_unseen", "simultaneous_safe",
         ):  # fmt: skip
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(

@@ -75,6 +75,8 @@ MODULES: tuple[VetoModule, ...] = (
     ),
 )
 MODULE_NAMES = tuple(m.name for m in MODULES)
+#: The collision module's place in MODULES.
+COLLISION_MODULE = MODULE_NAMES.index("collision")
 N_MODULES = len(MODULES)
 #: The feeding bits of each module, in MODULES order (a kernel-friendly array).
 MODULE_FEEDS = np.array([m.feeds for m in MODULES], dtype=np.int64)
@@ -214,6 +216,16 @@ def allowed_actions(
                 vetoed = True
                 break
         if not vetoed:
+            allowed |= 1 << a
+    return allowed
+
+
+@njit(cache=True)
+def key_allowed(fails, tries, robot, key, threshold, z, noisy) -> int:
+    """Bit mask of the actions one module's global ``key`` does not veto (``none`` always)."""
+    allowed = 1 << NONE
+    for a in range(NONE):
+        if not is_vetoed(fails[robot, key, a], tries[robot, key, a], threshold, z, noisy):
             allowed |= 1 << a
     return allowed
 

@@ -40,6 +40,7 @@ class PlusParams(NamedTuple):
     optimism_after_goal: bool  # after the goal: act on the bounded optimistic value (else on Q^e)
     on_policy_noise: bool  # once its own action slipped: after the goal, act on Q^e
     greedy_unseen: bool  # greedy policy at a node without a row: value the proven moves
+    simultaneous_safe: bool  # composed: an action must pass the collision module at the start too
     infer_safe: bool  # fill entries the robot's own vetoes prove safe (displacement model)
     exploration: int
     temp0: float

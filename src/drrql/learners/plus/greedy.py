@@ -22,7 +22,7 @@ from ...rules import (
     slip_action,
 )
 from ...tables import find_row
-from ...vetoes import allowed_actions, module_keys
+from ...vetoes import COLLISION_MODULE, allowed_actions, key_allowed, module_keys
 from ..round_robin.compose import add_entry
 from ..round_robin.kernel import UTS_CODE
 from .kernel import (
@@ -32,33 +32,35 @@ from .kernel import (
     displaced_code,
     node_values,
     slip_estimate,
+    task_value,
 )
 
 
 @njit(cache=True)
 def predict_executed(
-    arrays, p, owner, row, action, code, prob, is_terminal, codes, probs, terminal, m
+    arrays, p, owner, row, safe, action, code, prob, is_terminal, codes, probs, terminal, m
 ):
     """drrql-plus's prediction for the composition (Eq. 15): commanding ``action`` at robot
-    ``owner``'s row executes each b with probability (1 − p̂)[b = action] + p̂/5, and each
-    executed b leads where the robot saw it lead. An entry never seen leads to a UTS when the
-    mover's vetoes forbid it, else to the node its displacement gives (with ``infer_safe``; else
-    it keeps the state, as the composition does for a state without a row)."""
-    if row < 0 or (not p.infer_safe and arrays.nxt[owner, row, action] == UNKNOWN):
+    ``owner``'s node (its row, −1 when it has none; ``safe`` its safe set there) executes each b
+    with probability (1 − p̂)[b = action] + p̂/5, and each executed b leads where the robot saw
+    it lead. An entry never seen (every entry at a node without a row) leads to a UTS when the
+    safe set forbids it, else to the node its displacement gives (with ``infer_safe``; else it
+    keeps the state, as the composition does for a state without a row)."""
+    if not p.infer_safe and (row < 0 or arrays.nxt[owner, row, action] == UNKNOWN):
         return add_entry(codes, probs, terminal, m, code, prob, is_terminal)
     p_slip = slip_estimate(arrays, owner)
     for b in range(N_ACTIONS):
         share = prob * ((1.0 - p_slip) * (b == action) + p_slip / N_ACTIONS)
         if share == 0.0:
             continue
-        nxt = arrays.nxt[owner, row, b]
+        nxt = arrays.nxt[owner, row, b] if row >= 0 else UNKNOWN
         if nxt == UNKNOWN:
             moved = code
             if p.infer_safe:
-                if not (arrays.safe[owner, row] >> b & 1):
+                if not (safe >> b & 1):
                     m = add_entry(codes, probs, terminal, m, UTS_CODE, share, True)
                     continue
-                moved = displaced_code(arrays, code, arrays.turn[owner, row], b)
+                moved = displaced_code(arrays, code, owner, b)
             if moved < 0:
                 m = add_entry(codes, probs, terminal, m, UTS_CODE, share, True)
             else:
@@ -78,8 +80,9 @@ def unseen_node_values(a, i, verts, code, p, lay, disc_index, scratch, values) -
     """Robot i's greedy values at its own node (``code``, turn i) that it has no row for: the
     safe set from its vetoes and the node's obstacle flags, and for each action its modules
     prove safe (``infer_safe``) the value of where its displacement leads — R_goal onto the goal
-    cell it saw, γ_p · V^e of a node it has a row for — else 0, as an unknown entry
-    (``greedy_unseen``; else 0 throughout). Returns the safe set; ``values`` (5,) is filled."""
+    cell it saw, γ_p · V^e of a node it has a row for, else 0 — and for an action they do not
+    prove safe the violation reward, as :func:`.kernel.task_value` (``greedy_unseen``; else 0
+    throughout). Returns the safe set; ``values`` (5,) is filled."""
     n = lay.n_robots
     flags = obstacle_flags(verts, i, lay, scratch, True)
     allowed = ALL_ACTIONS
@@ -102,6 +105,7 @@ def unseen_node_values(a, i, verts, code, p, lay, disc_index, scratch, values) -
             if b != NONE and a.veto_tries[i, keys[m], b] <= a.veto_fails[i, keys[m], b]:
                 proven = False
         if not proven:
+            values[b] = lay.violation_reward  # it may fail (kernel.task_value)
             continue
         if goal >= 0 and i == n - 1 and b != NONE:
             x = verts[n, 0] + ACTION_DELTAS[b, 0]
@@ -132,7 +136,9 @@ def greedy_plus(a, p, verts, code, i, lay, disc_index, scratch, values, rng) -> 
             a.veto_fails, a.veto_tries, a.veto_base, i, verts, a.flags[i, row], lay, disc_index,
             p.veto_threshold, p.veto_z, a.veto_noisy[i],
         )  # fmt: skip
-    return greedy(a.q[i, row], allowed, rng, True)
+    for b in range(N_ACTIONS):
+        values[b] = task_value(a, i, row, b, lay)
+    return greedy(values, allowed, rng, True)
 
 
 @njit(cache=True)
@@ -165,15 +171,23 @@ def evaluate_round_robin_plus(lay, disc_index, start, p, max_cycles, rng, a):
 def composed_actions_plus(lay, disc, disc_index, p, code0, a, actions, buffers):
     """The composed joint action at ``code0`` (Eq. 15, as :mod:`..round_robin.compose`) with
     drrql-plus's prediction (:func:`predict_executed`) and, at a predicted state robot i has no
-    row for, :func:`unseen_node_values`."""
+    row for, :func:`unseen_node_values`. Under noise the predicted states are many: robot i
+    chooses among the actions safe in the likeliest one, by the expected value over all of them,
+    an action its vetoes forbid in a state counting the violation reward there (demanding it be
+    safe in every state a slip might have led to leaves only ``none``). With ``simultaneous_safe``, robot i waits (``none``)
+    when its composed action fails its collision module in the start state: the robots move at
+    once, so the ones composed before it may not have left their cells yet when it moves."""
     codes, probs, terminal, codes2, probs2, terminal2, rows, verts, scratch = buffers
     n = lay.n_robots
     m = 1
     codes[0], probs[0], terminal[0] = code0, 1.0, False
     values = np.zeros(N_ACTIONS)
     seen = np.zeros(N_ACTIONS)
+    start = np.empty_like(verts)
+    decode_state_into(code0, lay, disc, start)
+    safe = np.empty(rows.shape[0], dtype=np.int64)  # robot i's safe set at each predicted state
     for i in range(n):
-        allowed = ALL_ACTIONS
+        allowed, likeliest = ALL_ACTIONS, 0.0
         values[:] = 0.0
         live = 0
         for j in range(m):
@@ -185,25 +199,35 @@ def composed_actions_plus(lay, disc, disc_index, p, code0, a, actions, buffers):
             row = find_row(a.keys, a.rowmap, i, codes[j] * n + i)
             rows[j] = row
             if row >= 0:
+                safe[j] = ALL_ACTIONS
                 if p.vetoes:
-                    allowed &= allowed_actions(
+                    safe[j] = allowed_actions(
                         a.veto_fails, a.veto_tries, a.veto_base, i, verts, a.flags[i, row], lay,
                         disc_index, p.veto_threshold, p.veto_z, a.veto_noisy[i],
                     )  # fmt: skip
                 for b in range(N_ACTIONS):
-                    values[b] += probs[j] * a.q[i, row, b]
+                    seen[b] = task_value(a, i, row, b, lay)
             else:
-                allowed &= unseen_node_values(
+                safe[j] = unseen_node_values(
                     a, i, verts, codes[j], p, lay, disc_index, scratch, seen
                 )
-                for b in range(N_ACTIONS):
-                    values[b] += probs[j] * seen[b]
+            for b in range(N_ACTIONS):  # where the vetoes say b fails, it earns the violation
+                values[b] += probs[j] * (seen[b] if safe[j] >> b & 1 else lay.violation_reward)
+            if probs[j] > likeliest:  # choose among the actions safe in the likeliest state
+                allowed, likeliest = safe[j], probs[j]
         best = NONE
         if live > 0:
             top = -np.inf
             for b in range(N_ACTIONS):
                 if allowed >> b & 1 and values[b] > top:
                     top, best = values[b], b
+        if p.vetoes and p.simultaneous_safe:  # wait while the move is unsafe at the start
+            key = a.veto_base[COLLISION_MODULE] + obstacle_flags(start, i, lay, scratch, True)
+            start_safe = key_allowed(
+                a.veto_fails, a.veto_tries, i, key, p.veto_threshold, p.veto_z, a.veto_noisy[i]
+            )
+            if not (start_safe >> best & 1):
+                best = NONE
         actions[i] = best
         m2 = 0
         for j in range(m):
@@ -211,8 +235,8 @@ def composed_actions_plus(lay, disc, disc_index, p, code0, a, actions, buffers):
                 m2 = add_entry(codes2, probs2, terminal2, m2, codes[j], probs[j], True)
             else:
                 m2 = predict_executed(
-                    a, p, i, rows[j], best, codes[j], probs[j], False, codes2, probs2, terminal2,
-                    m2,
+                    a, p, i, rows[j], safe[j], best, codes[j], probs[j], False, codes2, probs2,
+                    terminal2, m2,
                 )  # fmt: skip
         for j in range(m2):
             codes[j], probs[j], terminal[j] = codes2[j], probs2[j], terminal2[j]

@@ -159,26 +159,31 @@ def untried_value(a, i, row, b, p, lay) -> float:
     return lay.goal_reward * p.plan_gamma**h
 
 
+@njit(cache=True, inline="always")
+def task_value(a, i, row, b, lay) -> float:
+    """Q^e of executing b at robot i's row as the greedy policy sees it: the backed-up value of
+    an entry seen; of one never seen, 0 when the mover's veto modules prove the move safe (it
+    breaks nothing and leads to a node of unknown value), else the violation reward (it may
+    fail) — one rule for the move chosen and for the move a slip executes."""
+    if a.nxt[i, row, b] != UNKNOWN:
+        return a.q[i, row, b]
+    return 0.0 if a.proven[i, row] >> b & 1 else lay.violation_reward
+
+
 @njit(cache=True)
 def node_values(a, i, row, p, p_slip, lay):
     """(V^e, V^x) of robot i's row (see the module docstring). In the slip term, an executed
-    action never seen at the node counts, for Q^e, the violation reward when the mover's vetoes
-    forbid it (they say it fails) and 0 otherwise, and for Q^x as much as the best choice
-    (exploring does not fear what it has not seen yet)."""
+    action counts its :func:`task_value` for Q^e and, never seen at the node, as much as the
+    best choice for Q^x (exploring does not fear what it has not seen yet)."""
     mask = a.safe[i, row]
     best_e, best_x = -np.inf, -np.inf
     sum_e, sum_x, unseen = 0.0, 0.0, 0
     for b in range(N_ACTIONS):
         known = a.nxt[i, row, b] != UNKNOWN
-        if known:
-            e = a.q[i, row, b]
-        elif mask >> b & 1:
-            e = 0.0
-        else:
-            e = lay.violation_reward
-        # a slip may execute what was never seen here: the greedy value assumes the worst,
-        # unless the mover's veto modules prove the move safe (then: an unknown node, 0)
-        slip_e = e if known else (0.0 if a.proven[i, row] >> b & 1 else lay.violation_reward)
+        slip_e = task_value(a, i, row, b, lay)
+        # the choice counts an untried safe move as 0 (its node's value unknown): valuing the
+        # unproven ones at the violation reward here was measured to slow the first goal
+        e = 0.0 if not known and mask >> b & 1 else slip_e
         x = a.qx[i, row, b] if known else untried_value(a, i, row, b, p, lay)
         sum_e += slip_e
         if known:

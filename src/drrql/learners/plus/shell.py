@@ -61,6 +61,7 @@ def make_plus_params(task: Any, cfg: Any) -> PlusParams:
         on_policy_noise=cfg.on_policy_noise,
         infer_safe=cfg.infer_safe,
         greedy_unseen=cfg.greedy_unseen,
+        simultaneous_safe=cfg.simultaneous_safe,
         exploration=exploration,
         temp0=temp0,
         temp_min=temp_min,
