@@ -174,9 +174,10 @@ def composed_actions_plus(lay, disc, disc_index, p, code0, a, actions, buffers):
     row for, :func:`unseen_node_values`. Under noise the predicted states are many: robot i
     chooses among the actions safe in the likeliest one, by the expected value over all of them,
     an action its vetoes forbid in a state counting the violation reward there (demanding it be
-    safe in every state a slip might have led to leaves only ``none``). With ``simultaneous_safe``, robot i waits (``none``)
-    when its composed action fails its collision module in the start state: the robots move at
-    once, so the ones composed before it may not have left their cells yet when it moves."""
+    safe in every state a slip might have led to leaves only ``none``). With
+    ``simultaneous_safe``, robot i waits (``none``) when its composed action fails its collision
+    module in the start state: the robots move at once, so the ones composed before it may not
+    have left their cells yet when it moves."""
     codes, probs, terminal, codes2, probs2, terminal2, rows, verts, scratch = buffers
     n = lay.n_robots
     m = 1
