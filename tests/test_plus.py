@@ -281,34 +281,56 @@ def test_every_model_entry_agrees_with_the_rules():
     assert known[True] > known[False]
 
 
+def _composed_at_start(task, setup, **fields):
+    """The composed joint action at the start of ``task`` for a learner whose every pair was
+    seen (every move proven safe) except a flagged direction, which always failed, and whose tip
+    saw the goal reward on cell (1, 0); ``setup(arrays)`` changes more before composing."""
+    from drrql.learners.plus.greedy import composed_actions_plus
+    from drrql.learners.round_robin.compose import message_buffers
+    from drrql.vetoes import COLLISION_MODULE
+
+    agent = plus(task, **fields)
+    a = agent.arrays()
+    a.veto_tries[:] = 1
+    base = a.veto_base[COLLISION_MODULE]
+    for flags in range(16):
+        for d in range(4):
+            if flags >> d & 1:
+                a.veto_fails[:, base + flags, d] = 1
+    a.goal_cell[1] = (1 + task.half_width) * (2 * task.half_height + 1) + task.half_height
+    setup(a)
+    actions = np.empty(task.n_robots, dtype=np.int64)
+    composed_actions_plus(
+        task.layout, task.disc, task.disc_index, agent.params, task.encode(task.start), a,
+        actions, message_buffers(task),
+    )  # fmt: skip
+    return actions.tolist()
+
+
+#: Robot 1 on (1, 0), the tip on (2, 0): the tip's best move is onto robot 1's cell.
+VACATE = HoseTask(half_width=3, start=[(1, 0), (2, 0)], goal=(-2, 0), max_segment=2.0)
+
+
 def test_composed_robot_waits_for_a_cell_being_vacated():
     """Robot 1 leaves (1, 0) up while the tip wants that cell (the goal it saw): Eq. 15 predicts
     the cell free, but the joint move is simultaneous and is then a hose crossing. With
     ``simultaneous_safe`` the tip, whose collision module vetoes moving onto a robot (its flag
     at the start state), waits instead."""
-    from drrql.learners.plus.greedy import composed_actions_plus
-    from drrql.learners.round_robin.compose import message_buffers
-    from drrql.vetoes import COLLISION_MODULE
-
-    task = HoseTask(half_width=3, start=[(1, 0), (2, 0)], goal=(-2, 0), max_segment=2.0)
-    chosen = {}
-    for on in (True, False):
-        agent = plus(task, simultaneous_safe=on)
-        a, lay = agent.arrays(), task.layout
-        a.veto_tries[:] = 1  # every pair seen: every move proven safe but …
-        base = a.veto_base[COLLISION_MODULE]
-        for flags in range(16):  # … a flagged direction, which always failed
-            for d in range(4):
-                if flags >> d & 1:
-                    a.veto_fails[:, base + flags, d] = 1
-        height = 2 * task.half_height + 1
-        a.goal_cell[1] = (1 + task.half_width) * height + task.half_height  # cell (1, 0)
-        actions = np.empty(2, dtype=np.int64)
-        composed_actions_plus(
-            lay, task.disc, task.disc_index, agent.params, task.encode(task.start), a, actions,
-            message_buffers(task),
-        )  # fmt: skip
-        chosen[on] = actions.tolist()
+    chosen = {
+        on: _composed_at_start(VACATE, lambda a: None, simultaneous_safe=on) for on in (True, False)
+    }
     assert chosen[False] == [UP, LEFT]
-    assert task.move(task.start, chosen[False]).outcome == "hose_crossing"
+    assert VACATE.move(VACATE.start, chosen[False]).outcome == "hose_crossing"
     assert chosen[True] == [UP, NONE]
+
+
+def test_composed_under_noise_keeps_a_move_one_unlikely_slip_would_break():
+    """Robot 1 slips 10 % of the time (p̂ = 1.25 · 8/100): in the predicted state where it
+    stayed (probability 0.02), the tip's move onto (1, 0) is vetoed (a robot is there), in the
+    likeliest one (robot 1 moved up, 0.92) it reaches the goal. The tip takes it: an action need
+    only be safe in the likeliest predicted state (docs/spec.md §6.4), not in every one."""
+
+    def slipping(a):
+        a.slips[0] = (100, 8)
+
+    assert _composed_at_start(VACATE, slipping, simultaneous_safe=False) == [UP, LEFT]
