@@ -213,7 +213,9 @@ def test_noise_proof_vetoes_blamed_on_the_command():
 
 @pytest.mark.parametrize("slip", [0.0, 0.1])
 def test_a_stopped_and_resumed_run_is_identical(tmp_path, slip):
-    config = RunConfig.from_overrides({"learner": "drrql-plus", "episodes": 300, "slip": slip})
+    config = RunConfig.from_overrides(
+        {"learner": "drrql-plus", "episodes": 300, "slip": slip, "max_cycles": 100}
+    )
     straight = train(config, 4, progress=False)
     path = tmp_path / "ck.npz"
     calls = [0]

@@ -298,7 +298,18 @@ def test_random_tasks_cover_the_cases():
     assert robots == {1, 2, 3, 4} and crossing == {True, False}
 
 
-@pytest.mark.parametrize("index", range(len(RANDOM_TASKS)))
+#: Random tasks whose reference joint BFS takes seconds (task 15: 4 robots, 9 s of the 48 tasks'
+#: 12 s): run with ``-m slow``.
+SLOW_RANDOM_TASKS = {15}
+
+
+@pytest.mark.parametrize(
+    "index",
+    [
+        pytest.param(i, marks=pytest.mark.slow) if i in SLOW_RANDOM_TASKS else i
+        for i in range(len(RANDOM_TASKS))
+    ],
+)
 def test_astar_equals_python_bfs_on_random_tasks(index):
     task = RANDOM_TASKS[index]
     rr, joint = fewest_round_robin_moves(task), fewest_joint_steps(task)

@@ -113,3 +113,20 @@ def select(q, allowed, exploration, temperature, rng, lowest_ties) -> int:
 def schedule(start: float, floor: float, episode: int, n_episodes: int) -> float:
     """Linear decay by start/n_episodes per episode, floored: the value used in ``episode``."""
     return max(start - start * episode / n_episodes, floor)
+
+
+# Kernels compiled without numba's reference counting (``_nrt=False``) draw through these: numba
+# compiles a callee with its caller's flags unless the callee sets them, and the generator's
+# draws allocate.
+
+
+@njit(cache=True, _nrt=True)
+def select_refcounted(q, allowed, exploration, temperature, rng, lowest_ties) -> int:
+    """:func:`select`, compiled with reference counting."""
+    return select(q, allowed, exploration, temperature, rng, lowest_ties)
+
+
+@njit(cache=True, _nrt=True)
+def integer_refcounted(rng, high) -> int:
+    """A uniform integer in 0 … high − 1, compiled with reference counting."""
+    return rng.integers(0, high)

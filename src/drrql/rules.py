@@ -399,6 +399,14 @@ def slip_action(action, lay, rng) -> int:
     return action
 
 
+@njit(cache=True, _nrt=True)
+def slip_refcounted(action, lay, rng) -> int:
+    """:func:`slip_action`, compiled with reference counting, for kernels compiled without it
+    (numba compiles a callee with its caller's flags unless the callee sets them, and the
+    generator's draws allocate)."""
+    return slip_action(action, lay, rng)
+
+
 # --------------------------------------------------------------------------- state codes
 
 

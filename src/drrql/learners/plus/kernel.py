@@ -64,13 +64,13 @@ import numpy as np
 from numba import njit
 
 from ...constants import ACTION_DELTAS, GOAL, N_ACTIONS, NONE, OK
-from ...explore import EPSILON_GREEDY, SOFTMAX, schedule, select
+from ...explore import EPSILON_GREEDY, SOFTMAX, integer_refcounted, schedule, select_refcounted
 from ...rules import (
     copy_vertices,
     encode_state,
     obstacle_flags,
     reward_of,
-    slip_action,
+    slip_refcounted,
     valid_local_move_into,
 )
 from ...tables import find_or_insert, find_row
@@ -118,10 +118,12 @@ def aimed_cell(a, i, row, b, lay) -> int:
     cell = a.tip[i, row]
     if a.turn[i, row] != lay.n_robots - 1:
         return cell
-    seen = a.own_exec[i, b]
-    if seen.max() == 0:
+    most, d = 0, -1  # the executed action seen most often (the lowest among ties)
+    for c in range(N_ACTIONS):
+        if a.own_exec[i, b, c] > most:
+            most, d = a.own_exec[i, b, c], c
+    if d < 0:
         return -1
-    d = np.argmax(seen)
     x, y = cell_xy(cell, lay)
     x += ACTION_DELTAS[d, 0]
     y += ACTION_DELTAS[d, 1]
@@ -138,7 +140,7 @@ def goal_distance(cell, goal, lay) -> int:
     return abs(x - gx) + abs(y - gy)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def untried_value(a, i, row, b, p, lay) -> float:
     """Q^x of executing b at robot i's row when no robot was ever seen doing it there."""
     goal = a.goal_cell[i]
@@ -170,7 +172,7 @@ def task_value(a, i, row, b, lay) -> float:
     return 0.0 if a.proven[i, row] >> b & 1 else lay.violation_reward
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def node_values(a, i, row, p, p_slip, lay):
     """(V^e, V^x) of robot i's row (see the module docstring). In the slip term, an executed
     action counts its :func:`task_value` for Q^e and, never seen at the node, as much as the
@@ -198,7 +200,7 @@ def node_values(a, i, row, p, p_slip, lay):
     return (1.0 - p_slip) * best_e + mean * sum_e, (1.0 - p_slip) * best_x + mean * sum_x
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def backup(a, i, row, b, p, p_slip, lay):
     """Q^e and Q^x of executing b at robot i's row, from the entry and its successor's values."""
     nxt = a.nxt[i, row, b]
@@ -256,7 +258,8 @@ def plan(a, i, p, rng, lay):
     elif p.plan == PLAN_DYNA:
         rows = a.size[i]
         for _ in range(p.budget if rows > 0 else 0):
-            backup(a, i, rng.integers(0, rows), rng.integers(0, N_ACTIONS), p, p_slip, lay)
+            row, b = integer_refcounted(rng, rows), integer_refcounted(rng, N_ACTIONS)
+            backup(a, i, row, b, p, p_slip, lay)
 
 
 @njit(cache=True)
@@ -507,7 +510,7 @@ def directed_action(a, i, row, allowed, p, lay, rng) -> int:
                 best, count = v, 1
             elif v == best:
                 count += 1
-    pick = rng.integers(0, count)
+    pick = integer_refcounted(rng, count)
     for b in range(N_ACTIONS):
         if allowed >> b & 1 and _directed_value(a, i, row, b, p, lay) == best:
             if pick == 0:
@@ -519,10 +522,10 @@ def directed_action(a, i, row, allowed, p, lay, rng) -> int:
 # --------------------------------------------------------------------------- training
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def train_episode(lay, disc_index, start, p, episode, rng, a, buffers):
     """One training episode of drrql-plus (see the module docstring)."""
-    verts, new, scratch, touched = buffers
+    verts, new, scratch, touched, rows = buffers
     n = lay.n_robots
     temperature = schedule(p.temp0, p.temp_min, episode, p.n_episodes)
     copy_vertices(start, verts)
@@ -530,7 +533,6 @@ def train_episode(lay, disc_index, start, p, episode, rng, a, buffers):
     mark_tip(verts, lay, a.tip_seen, a.counters)
     for i in range(n):
         see_tip(a, i, verts, lay, p)
-    rows = np.empty(n, dtype=np.int64)
     for t in range(lay.max_cycles * n):
         mover = t % n
         for i in range(n):  # every robot finds the node in its own table
@@ -552,10 +554,10 @@ def train_episode(lay, disc_index, start, p, episode, rng, a, buffers):
                 touched[t] = row
             a.taken[mover, row] |= 1 << commanded
         else:
-            commanded = select(
+            commanded = select_refcounted(
                 a.q[mover, row], allowed, p.exploration, temperature, rng, p.lowest_ties
             )
-        action = slip_action(commanded, lay, rng)
+        action = slip_refcounted(commanded, lay, rng)
         outcome, bits = valid_local_move_into(verts, mover, action, lay, new)
         reward = reward_of(outcome, bits, lay)
         a.counters[LOCAL_MOVES] += 1
@@ -613,22 +615,36 @@ def train_episode(lay, disc_index, start, p, episode, rng, a, buffers):
             touched[t] = -1
 
 
-@njit(cache=True)
-def train_episodes(lay, disc_index, start, p, first_episode, last_episode, rng, a):
+def new_buffers(start: np.ndarray, max_cycles: int) -> tuple[np.ndarray, ...]:
+    """Scratch arrays of :func:`train_episodes`: three vertex arrays shaped like ``start``, the
+    rows an episode visited (−1 between episodes) and each robot's row of the current node."""
+    n = start.shape[0] - 1
+    touched = np.full(max_cycles * n, -1, dtype=np.int64)
+    rows = np.empty(n, dtype=np.int64)
+    return np.empty_like(start), np.empty_like(start), np.empty_like(start), touched, rows
+
+
+@njit(cache=True, _nrt=False)
+def train_episodes(lay, disc_index, start, p, first_episode, last_episode, rng, a, buffers):
     """Train episodes first_episode … last_episode − 1; returns the next episode to run (early
-    when the tables may not hold another episode's rows or edges: grow and call again)."""
+    when the tables may not hold another episode's rows or edges: grow and call again).
+    ``buffers``: :func:`new_buffers`.
+
+    Compiled without numba's reference counting (``_nrt=False``: it allocates nothing): each
+    read of a field of ``a``, a tuple of 38 arrays, would otherwise cost two atomic operations —
+    most of a move's time (measured on 300 episodes at slip 0.1: 324 → 44 µs per move).
+    """
     headroom = lay.max_cycles * lay.n_robots + 2
     edge_headroom = EDGES_PER_MOVE * headroom
     row_capacity = min(a.q.shape[1], a.keys.shape[1] // 2)
     edge_capacity = a.edge_row.shape[1]
-    touched = np.full(lay.max_cycles * lay.n_robots, -1, dtype=np.int64)
-    buffers = (np.empty_like(start), np.empty_like(start), np.empty_like(start), touched)
     for episode in range(first_episode, last_episode):
-        if (
-            a.size.max() + headroom > row_capacity
-            or a.edge_count.max() + edge_headroom > edge_capacity
-        ):
-            return episode
+        for i in range(a.size.shape[0]):
+            if (
+                a.size[i] + headroom > row_capacity
+                or a.edge_count[i] + edge_headroom > edge_capacity
+            ):
+                return episode
         train_episode(lay, disc_index, start, p, episode, rng, a, buffers)
     return last_episode
 
@@ -643,5 +659,6 @@ __all__ = [
     "SOFTMAX",
     "PlusArrays",
     "PlusParams",
+    "new_buffers",
     "train_episodes",
 ]

@@ -30,6 +30,7 @@ from .kernel import (
     UNKNOWN,
     PlusArrays,
     PlusParams,
+    new_buffers,
     train_episodes,
 )
 
@@ -160,12 +161,13 @@ class PlusLearner(TrainingRecord):
         task = self.task
         headroom = task.max_cycles * task.n_robots + 2
         episode = first_episode
+        buffers = new_buffers(task.start_vertices, task.max_cycles)
         while episode < last_episode:
             self.table.reserve(headroom)
             self._reserve_edges(EDGES_PER_MOVE * headroom)
             episode = train_episodes(
                 task.layout, task.disc_index, task.start_vertices, self.params, episode,
-                last_episode, rng, self.arrays(),
+                last_episode, rng, self.arrays(), buffers,
             )  # fmt: skip
 
     def evaluate(

@@ -43,7 +43,7 @@ import numpy as np
 from numba import njit
 
 from ...constants import ACTION_DELTAS, GOAL, N_ACTIONS, OK
-from ...explore import SOFTMAX, greedy, is_greedy, max_allowed, schedule, select
+from ...explore import SOFTMAX, greedy, is_greedy, max_allowed, schedule, select_refcounted
 from ...rules import (
     copy_vertices,
     decode_state_into,
@@ -52,6 +52,7 @@ from ...rules import (
     obstacle_flags,
     reward_of,
     slip_action,
+    slip_refcounted,
     valid_local_move_into,
 )
 from ...tables import find_or_insert, find_row, prefetch_key, prefetch_row
@@ -271,21 +272,6 @@ def row_max(q, owner, row, allowed):
     return best
 
 
-# train_episode is compiled without reference counting, and numba compiles a callee with its
-# caller's flags unless the callee sets them: the two callees that draw with rng.integers (it
-# allocates) are reached through these wrappers, compiled with reference counting.
-
-
-@njit(cache=True, _nrt=True)
-def _select(q_row, allowed, exploration, temperature, rng, lowest_ties):
-    return select(q_row, allowed, exploration, temperature, rng, lowest_ties)
-
-
-@njit(cache=True, _nrt=True)
-def _slip(action, lay, rng):
-    return slip_action(action, lay, rng)
-
-
 @njit(cache=True, inline="always")
 def _weight(q, owner, row, a, allowed, top, tau):
     return np.exp((q[owner, row, a] - top) / tau) if allowed >> a & 1 else 0.0
@@ -297,7 +283,9 @@ def choose(q, owner, row, allowed, p, temperature, rng):
     computed once instead of twice (the same arithmetic in the same order, so the same draws
     and choices); ε-greedy through ``select``."""
     if p.exploration != SOFTMAX:
-        return _select(q[owner, row], allowed, p.exploration, temperature, rng, p.lowest_ties)
+        return select_refcounted(
+            q[owner, row], allowed, p.exploration, temperature, rng, p.lowest_ties
+        )
     top = row_max(q, owner, row, allowed)
     w0 = _weight(q, owner, row, 0, allowed, top, temperature)
     w1 = _weight(q, owner, row, 1, allowed, top, temperature)
@@ -407,7 +395,7 @@ def train_episode(lay, disc_index, start, p, episode, rng, arrays, pend, buffers
         action = choose(q, owner, row, allowed, p, temperature, rng)
         if p.lam > 0.0 and p.watkins and not is_greedy(q[owner, row], allowed, action):
             trace_len[owner] = 0
-        executed = _slip(action, lay, rng) if lay.slip > 0.0 else action
+        executed = slip_refcounted(action, lay, rng) if lay.slip > 0.0 else action
         # the state code the move leads to unless it violates something; its index entry for the
         # next robot starts loading while the rules are checked (speed only)
         copy_vertices(verts, new)
