@@ -35,14 +35,14 @@ def observe(agent, positions, robot, action):
     scratch = np.empty_like(verts)
     move = task.local_move(positions, robot, action)
     for i in range(task.n_robots):
-        row = plus_kernel.node_row(a, i, verts, code, robot, lay, task.disc_index, scratch)
+        row = plus_kernel.node_row(a, i, verts, code, robot, lay, task.disc_index, scratch, True)
         plus_kernel.see_safe(a, i, row, verts, agent.params, lay, task.disc_index)
         nxt = plus_kernel.TERMINAL
         if not move.terminal:
             new = task.vertices(move.positions)
             turn = (robot + 1) % task.n_robots
             nxt = plus_kernel.node_row(
-                a, i, new, task.encode(move.positions), turn, lay, task.disc_index, scratch
+                a, i, new, task.encode(move.positions), turn, lay, task.disc_index, scratch, True
             )
             plus_kernel.see_safe(a, i, nxt, new, agent.params, lay, task.disc_index)
         plus_kernel.observe_move(a, i, row, action, nxt, move.reward, agent.params, lay)
@@ -252,35 +252,49 @@ def test_wilson_bound():
     assert LEFT == 3 and DOWN == 2  # the action names used above
 
 
+def _known_entries_agree_with_the_rules(agent, task) -> int:
+    """Check each known entry of every robot's model against the rules; return their number."""
+    a = agent.arrays()
+    count = 0
+    for i in range(task.n_robots):
+        for row in range(int(a.size[i])):
+            pos, turn = task.decode(int(a.code[i, row])), int(a.turn[i, row])
+            for b in range(5):
+                nxt = int(a.nxt[i, row, b])
+                if nxt == plus_kernel.UNKNOWN:
+                    continue
+                count += 1
+                move = task.local_move(pos, turn, b)
+                assert a.rew[i, row, b] == move.reward
+                if nxt == plus_kernel.TERMINAL:
+                    assert move.terminal
+                else:
+                    assert not move.terminal
+                    assert int(a.code[i, nxt]) == task.encode(move.positions)
+                    assert int(a.turn[i, nxt]) == (turn + 1) % task.n_robots
+    return count
+
+
 def test_every_model_entry_agrees_with_the_rules():
     """Observed and inferred entries alike (``infer_safe``): each known entry of every robot's
     model is what the rules give for executing the action at the node's state; inference fills
     entries that were never executed, and only the ones the rules make safe."""
     task = HoseTask(half_width=3, start=[(1, 1), (2, 2), (1, 3)], goal=(-2, 0), max_segment=2.0, max_cycles=40)  # fmt: skip
-    known = {}
-    for infer in (True, False):
-        agent = plus(task, infer_safe=infer)
-        agent.train(0, 300, np.random.default_rng(5))
-        a = agent.arrays()
-        count = 0
-        for i in range(task.n_robots):
-            for row in range(int(a.size[i])):
-                pos, turn = task.decode(int(a.code[i, row])), int(a.turn[i, row])
-                for b in range(5):
-                    nxt = int(a.nxt[i, row, b])
-                    if nxt == plus_kernel.UNKNOWN:
-                        continue
-                    count += 1
-                    move = task.local_move(pos, turn, b)
-                    assert a.rew[i, row, b] == move.reward
-                    if nxt == plus_kernel.TERMINAL:
-                        assert move.terminal
-                    else:
-                        assert not move.terminal
-                        assert int(a.code[i, nxt]) == task.encode(move.positions)
-                        assert int(a.turn[i, nxt]) == (turn + 1) % task.n_robots
-        known[infer] = count
-    assert known[True] > known[False]
+    _known_entries_agree_with_the_rules(_trained(task, infer_safe=True), task)
+    # trained without inference, every known entry was executed; inferring afterwards adds more
+    agent = _trained(task, infer_safe=False)
+    executed = _known_entries_agree_with_the_rules(agent, task)
+    a, params, lay = agent.arrays(), agent.params._replace(infer_safe=True), task.layout
+    for i in range(task.n_robots):
+        for row in range(int(a.size[i])):
+            plus_kernel.infer_row(a, i, row, params, lay, task.disc_index)
+    assert _known_entries_agree_with_the_rules(agent, task) > executed
+
+
+def _trained(task, **fields) -> PlusLearner:
+    agent = plus(task, **fields)
+    agent.train(0, 300, np.random.default_rng(5))
+    return agent
 
 
 def _composed_at_start(task, setup, **fields):
@@ -336,3 +350,45 @@ def test_composed_under_noise_keeps_a_move_one_unlikely_slip_would_break():
         a.slips[0] = (100, 8)
 
     assert _composed_at_start(VACATE, slipping, simultaneous_safe=False) == [UP, LEFT]
+
+
+def test_imagined_rows_come_after_goal_and_slip_and_agree_with_the_rules():
+    """``imagine``: once a robot has seen the goal and its own action slip, the proven moves of
+    the nodes it saw create rows for the nodes they lead to (never reached by a real move), and
+    those rows' entries are the rules' too; without noise no row is imagined."""
+
+    def small(slip: float) -> HoseTask:
+        return HoseTask(half_width=3, start=[(1, 1), (2, 2), (1, 3)], goal=(-2, 0), max_segment=2.0, max_cycles=40, slip=slip)  # fmt: skip
+
+    def imagined_rows(agent) -> int:
+        a = agent.arrays()
+        return sum(int((a.real[i, : a.size[i]] == 0).sum()) for i in range(len(a.size)))
+
+    agent = _trained(small(0.1))
+    assert (agent.goal_cell >= 0).all() and agent.veto_noisy.all()
+    assert imagined_rows(agent) > 0
+    _known_entries_agree_with_the_rules(agent, small(0.1))
+    assert imagined_rows(_trained(small(0.1), imagine=False)) == 0
+    quiet = _trained(small(0.0))
+    assert (quiet.goal_cell >= 0).all() and imagined_rows(quiet) == 0
+
+
+def test_fear_slips_values_an_unproven_slip_as_a_violation():
+    """The slip term of V^x after the goal, by hand, at s0 of LINE with p̂ = 0.5. Known: right
+    (Q = 0.99 · 10 = 9.9) and none (inferred: it moves nothing, back to s0, Q = 0.99 · 9.9 =
+    9.801), the same for Q^e and Q^x. Never seen: up, down, left, each with the bound 10 · 0.99
+    (the goal one cell beyond any tip move), none of them proven safe. Without ``fear_slips`` an
+    unseen executed action counts as the best choice: V^x = 0.5 · 9.9 + 0.1 · (9.9 + 9.801 +
+    3 · 9.9) = 9.8901. With it each counts −1: V^x = 0.5 · 9.9 + 0.1 · (9.9 + 9.801 − 3) =
+    6.6201, which V^e is either way (an unproven unseen move is worth the violation to it)."""
+    s0, s1 = [(0, 1)], [(1, 1)]
+    for fear, expected_vx in ((False, 9.8901), (True, 6.6201)):
+        agent = plus(LINE, fear_slips=fear)
+        lay = LINE.layout
+        agent.goal_cell[0] = (2 + lay.half_width) * (2 * lay.half_height + 1) + 1 + lay.half_height
+        observe(agent, s1, 0, RIGHT)
+        observe(agent, s0, 0, RIGHT)
+        row = agent.table.row(0, LINE.encode(s0))
+        ve, vx = plus_kernel.node_values(agent.arrays(), 0, row, agent.params, 0.5, lay)
+        assert vx == pytest.approx(expected_vx, abs=1e-12)
+        assert ve == pytest.approx(6.6201, abs=1e-12)

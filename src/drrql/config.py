@@ -94,7 +94,7 @@ class LearnerConfig:
     # drrql-plus (docs/spec.md §6); every other learner ignores these fields
     plan: str = "prioritized"
     """drrql-plus backups between turns: "prioritized" (sweeping), "dyna" (random replay), "none"."""
-    plan_budget: int = 20
+    plan_budget: int = 50
     """drrql-plus: backups (nodes swept, or entries replayed) between two turns of a robot."""
     plan_gamma: float = 0.99
     """drrql-plus: the discount γ_p per local move its planning uses (returns are reported at γ)."""
@@ -115,6 +115,15 @@ class LearnerConfig:
     optimism_after_goal: bool = True
     """drrql-plus: once a goal was seen, act on the optimistic value bounded by the goal's
     distance (false: on the greedy value, leaving exploration to the slips)."""
+    imagine: bool = True
+    """drrql-plus, once a robot has seen the goal and its own action slip: when a move of a node it saw is
+    proven safe by its veto modules and leads to a node it has no row for, it creates that row
+    (imagined: its entries filled the same way), so that the sweeps value routes no real move
+    has taken yet — the routes back from where a slip pushed the hose."""
+    fear_slips: bool = True
+    """drrql-plus: once a goal was seen, the exploration value's slip term counts a move the
+    vetoes do not prove safe, never seen executed at the node, as a violation (instead of as
+    much as the best choice), so that exploring seeks routes a slip does not break."""
     on_policy_noise: bool = False
     """drrql-plus: once a robot has seen its own action slip, it acts on the greedy value after the
     goal (overriding ``optimism_after_goal``), so that the nodes it visits are the greedy
@@ -206,6 +215,7 @@ class LearnerConfig:
         for name in (
             "watkins", "optimistic", "update_on_failure", "goal_bootstrap", "directed",
             "noise_proof_vetoes", "veto_executed", "optimism_after_goal", "on_policy_noise",
+            "fear_slips", "imagine",
             "infer_safe", "greedy_unseen", "simultaneous_safe",
         ):  # fmt: skip
             if not isinstance(getattr(self, name), bool):

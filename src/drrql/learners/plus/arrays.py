@@ -32,6 +32,8 @@ class PlusParams(NamedTuple):
     vetoes: bool
     gamma: float  # the task's γ (evaluations' returns)
     plan_gamma: float  # γ_p per local move
+    fear_slips: bool  # after the goal, Q^x's slip term: an unproven unseen move is a violation
+    imagine: bool  # create the rows that a proven-safe move of a real node leads to
     plan: int
     budget: int  # nodes swept, or entries replayed, between two turns of a robot
     threshold: float  # smallest priority that is queued
@@ -71,6 +73,7 @@ class PlusArrays(NamedTuple):
     safe: np.ndarray  # (N, rows) int8 the mover's safe set at robot i's last sight of the node
     proven: np.ndarray  # (N, rows) int8 … and the actions whose every veto pair has succeeded
     taken: np.ndarray  # (N, rows) int8 actions the robot commanded at its node this episode
+    real: np.ndarray  # (N, rows) int8 1 once robot i saw the node in a real move (else imagined)
     pred_head: np.ndarray  # (N, rows) int32 first edge into the row (−1 none)
     edge_row: np.ndarray  # (N, edges) int32 the predecessor row of an edge
     edge_next: np.ndarray  # (N, edges) int32 next edge into the same row
@@ -94,6 +97,14 @@ class PlusArrays(NamedTuple):
     counters: np.ndarray  # (N_COUNTERS,) int64
     disc: np.ndarray  # (D, 2) int64 the offset of each digit of a state code
     disc_index: np.ndarray  # (2R+1, 2R+1) int64 the digit of each offset (−1 outside the disc)
+    scratch: np.ndarray  # (2, N + 1, 2) int64 vertex buffers for imagined nodes
+
+
+@njit(cache=True)
+def row_headroom(max_cycles: int, n_robots: int, imagine: bool) -> int:
+    """The most rows one training episode adds to a robot's table: one per local move, and with
+    ``imagine`` up to one per action of each node it sees."""
+    return (max_cycles * n_robots + 2) * (1 + N_ACTIONS if imagine else 1)
 
 
 # --------------------------------------------------------------------------- the priority queue

@@ -67,6 +67,7 @@ from ...constants import ACTION_DELTAS, GOAL, N_ACTIONS, NONE, OK
 from ...explore import EPSILON_GREEDY, SOFTMAX, integer_refcounted, schedule, select_refcounted
 from ...rules import (
     copy_vertices,
+    decode_state_into,
     encode_state,
     obstacle_flags,
     reward_of,
@@ -90,6 +91,7 @@ from .arrays import (
     PlusParams,
     heap_pop,
     heap_push,
+    row_headroom,
 )
 
 # --------------------------------------------------------------------------- values
@@ -176,8 +178,11 @@ def task_value(a, i, row, b, lay) -> float:
 def node_values(a, i, row, p, p_slip, lay):
     """(V^e, V^x) of robot i's row (see the module docstring). In the slip term, an executed
     action counts its :func:`task_value` for Q^e and, never seen at the node, as much as the
-    best choice for Q^x (exploring does not fear what it has not seen yet)."""
+    best choice for Q^x (exploring does not fear what it has not seen yet) — except, with
+    ``fear_slips`` once a goal was seen, a move the vetoes do not prove safe: it counts the
+    violation reward, so the optimism seeks routes a slip does not break."""
     mask = a.safe[i, row]
+    fear = p.fear_slips and a.goal_cell[i] >= 0
     best_e, best_x = -np.inf, -np.inf
     sum_e, sum_x, unseen = 0.0, 0.0, 0
     for b in range(N_ACTIONS):
@@ -190,6 +195,8 @@ def node_values(a, i, row, p, p_slip, lay):
         sum_e += slip_e
         if known:
             sum_x += x
+        elif fear and not (a.proven[i, row] >> b & 1):
+            sum_x += lay.violation_reward
         else:
             unseen += 1
         if mask >> b & 1:
@@ -291,11 +298,14 @@ def optimistic_start(a, i, p, lay):
 
 
 @njit(cache=True)
-def node_row(a, i, verts, code, turn, lay, disc_index, scratch):
-    """Robot i's row of the node (state, turn); a new row gets the mover's flags, the tip cell
-    and (through :func:`see_safe`) the mover's safe set."""
+def node_row(a, i, verts, code, turn, lay, disc_index, scratch, real):
+    """Robot i's row of the node (state, turn), marked ``real`` when a real move reached it; a
+    new row gets the mover's flags, the tip cell and (through :func:`see_safe`) the mover's safe
+    set."""
     n = lay.n_robots
     row, inserted = find_or_insert(a.keys, a.rowmap, a.size, i, code * n + turn)
+    if real:
+        a.real[i, row] = 1
     if inserted:
         a.code[i, row] = code
         a.turn[i, row] = turn
@@ -313,6 +323,13 @@ def node_row(a, i, verts, code, turn, lay, disc_index, scratch):
 
 @njit(cache=True)
 def see_safe(a, i, row, verts, p, lay, disc_index):
+    """:func:`set_safe`, then the entries the modules prove (:func:`infer_row`)."""
+    set_safe(a, i, row, verts, p, lay, disc_index)
+    infer_row(a, i, row, p, lay, disc_index)
+
+
+@njit(cache=True)
+def set_safe(a, i, row, verts, p, lay, disc_index):
     """Robot i's view of the mover's safe set at the node — its own vetoes at its own node, its
     model of the teammate's elsewhere — and of the actions those modules have seen succeed in
     every pair they would touch (``proven``)."""
@@ -336,7 +353,6 @@ def see_safe(a, i, row, verts, p, lay, disc_index):
         if ok:
             proven |= 1 << b
     a.proven[i, row] = proven
-    infer_row(a, i, row, p, lay, disc_index)
 
 
 @njit(cache=True, inline="always")
@@ -388,21 +404,26 @@ def displaced_code(a, code, mover, b) -> int:
     return out
 
 
+#: What :func:`infer_entry` did: filled the entry, or could have but robot i has no row for the
+#: node the move leads to.
+FILLED, NO_ROW = 1, 2
+
+
 @njit(cache=True)
-def infer_entry(a, i, row, b, lay, disc_index) -> bool:
+def infer_entry(a, i, row, b, lay, disc_index) -> int:
     """Fill robot i's unknown entry (row, b) when the mover's veto modules (robot i's own at its
     own node, its model of the teammate's elsewhere) have seen every pair the move touches
     succeed: each module's key decides its classes, so the move breaks nothing, and the mover's
     cell moves by b's displacement. It leads to the goal when the tip lands on the cell where
     robot i saw the goal reward, else to the displaced node when robot i has a row for it.
-    Returns whether the entry was filled."""
+    Returns :data:`FILLED`, :data:`NO_ROW` (no row for the displaced node) or 0."""
     if a.nxt[i, row, b] != UNKNOWN or not (a.proven[i, row] >> b & 1):
-        return False
+        return 0
     n = lay.n_robots
     turn = a.turn[i, row]
     code = displaced_code(a, a.code[i, row], turn, b)
     if code < 0:
-        return False
+        return 0
     goal = a.goal_cell[i]
     if goal >= 0 and turn == n - 1 and b != NONE:
         x, y = cell_xy(a.tip[i, row], lay)
@@ -410,22 +431,51 @@ def infer_entry(a, i, row, b, lay, disc_index) -> bool:
         y += ACTION_DELTAS[b, 1]
         if (x + lay.half_width) * (2 * lay.half_height + 1) + y + lay.half_height == goal:
             set_entry(a, i, row, b, TERMINAL, lay.goal_reward)
-            return True
+            return FILLED
     nxt_row = find_row(a.keys, a.rowmap, i, code * n + (turn + 1) % n)
     if nxt_row < 0:
-        return False
+        return NO_ROW
     set_entry(a, i, row, b, nxt_row, 0.0)
-    return True
+    return FILLED
+
+
+@njit(cache=True, inline="always")
+def imagining(a, i) -> bool:
+    """Whether robot i imagines rows: once it has seen the goal and its own action slip. Slips
+    push the hose off the routes real moves took, and the greedy policy needs values there;
+    without noise it stays on them, and before the goal imagined rows only dilute the sweep."""
+    return a.goal_cell[i] >= 0 and a.veto_noisy[i]
+
+
+@njit(cache=True)
+def imagine_row(a, i, code, turn, p, lay, disc_index):
+    """Create robot i's row of a node no real move reached (``imagine``): its flags and safe set
+    from the decoded state, its entries the modules prove, backed up. It imagines no further."""
+    verts, scratch = a.scratch[0], a.scratch[1]
+    decode_state_into(code, lay, a.disc, verts)
+    row = node_row(a, i, verts, code, turn, lay, disc_index, scratch, False)
+    set_safe(a, i, row, verts, p, lay, disc_index)
+    for b in range(N_ACTIONS):
+        infer_entry(a, i, row, b, lay, disc_index)
+    refresh_row(a, i, row, p, slip_estimate(a, i), lay)
 
 
 @njit(cache=True)
 def infer_row(a, i, row, p, lay, disc_index):
-    """:func:`infer_entry` for each action of a row; backs the row up when one was filled."""
+    """:func:`infer_entry` for each action of a row; backs the row up when one was filled. With
+    ``imagine`` (see :func:`imagining`), at a real node, a proven move to a node without a row
+    creates that row (:func:`imagine_row`) and leads to it."""
     if not p.infer_safe:
         return
     filled = False
     for b in range(N_ACTIONS):
-        filled |= infer_entry(a, i, row, b, lay, disc_index)
+        result = infer_entry(a, i, row, b, lay, disc_index)
+        if result == NO_ROW and p.imagine and imagining(a, i) and a.real[i, row]:
+            turn = a.turn[i, row]
+            code = displaced_code(a, a.code[i, row], turn, b)
+            imagine_row(a, i, code, (turn + 1) % lay.n_robots, p, lay, disc_index)
+            result = infer_entry(a, i, row, b, lay, disc_index)
+        filled |= result == FILLED
     if filled:
         refresh_row(a, i, row, p, slip_estimate(a, i), lay)
 
@@ -447,7 +497,7 @@ def infer_into(a, i, row, p, lay, disc_index):
         if code < 0:
             continue
         pred = find_row(a.keys, a.rowmap, i, code * n + mover)
-        if pred >= 0 and infer_entry(a, i, pred, b, lay, disc_index):
+        if pred >= 0 and infer_entry(a, i, pred, b, lay, disc_index) == FILLED:
             refresh_row(a, i, pred, p, slip_estimate(a, i), lay)
 
 
@@ -537,7 +587,7 @@ def train_episode(lay, disc_index, start, p, episode, rng, a, buffers):
         mover = t % n
         for i in range(n):  # every robot finds the node in its own table
             before = a.size[i]
-            rows[i] = node_row(a, i, verts, code, mover, lay, disc_index, scratch)
+            rows[i] = node_row(a, i, verts, code, mover, lay, disc_index, scratch, True)
             if a.size[i] > before:
                 infer_into(a, i, rows[i], p, lay, disc_index)
             see_safe(a, i, rows[i], verts, p, lay, disc_index)
@@ -590,7 +640,9 @@ def train_episode(lay, disc_index, start, p, episode, rng, a, buffers):
             nxt_row = TERMINAL
             if outcome == OK:
                 before = a.size[i]
-                nxt_row = node_row(a, i, new, next_code, (mover + 1) % n, lay, disc_index, scratch)
+                nxt_row = node_row(
+                    a, i, new, next_code, (mover + 1) % n, lay, disc_index, scratch, True
+                )
                 if a.size[i] > before:
                     infer_into(a, i, nxt_row, p, lay, disc_index)
             observe_move(a, i, rows[i], executed, nxt_row, reward, p, lay)
@@ -634,7 +686,7 @@ def train_episodes(lay, disc_index, start, p, first_episode, last_episode, rng, 
     read of a field of ``a``, a tuple of 38 arrays, would otherwise cost two atomic operations —
     most of a move's time (measured on 300 episodes at slip 0.1: 324 → 44 µs per move).
     """
-    headroom = lay.max_cycles * lay.n_robots + 2
+    headroom = row_headroom(lay.max_cycles, lay.n_robots, p.imagine)
     edge_headroom = EDGES_PER_MOVE * headroom
     row_capacity = min(a.q.shape[1], a.keys.shape[1] // 2)
     edge_capacity = a.edge_row.shape[1]

@@ -19,6 +19,7 @@ from ...tables import SparseTable
 from ...vetoes import check_key_layout, key_layout, new_vetoes
 from ..base import TrainingRecord
 from ..round_robin.compose import message_buffers
+from .arrays import row_headroom
 from .greedy import evaluate_composed_plus, evaluate_round_robin_plus
 from .kernel import (
     DIRECTED,
@@ -53,6 +54,8 @@ def make_plus_params(task: Any, cfg: Any) -> PlusParams:
         vetoes=cfg.uses_vetoes,
         gamma=cfg.gamma,
         plan_gamma=cfg.plan_gamma,
+        fear_slips=cfg.fear_slips,
+        imagine=cfg.imagine,
         plan=PLAN_CODES[cfg.plan],
         budget=cfg.plan_budget,
         threshold=cfg.plan_threshold,
@@ -108,6 +111,7 @@ class PlusLearner(TrainingRecord):
                 "safe": ((), "int8", 0),
                 "proven": ((), "int8", 0),
                 "taken": ((), "int8", 0),
+                "real": ((), "int8", 0),
                 "pred_head": ((), "int32", -1),
                 "heap_row": ((), "int32", -1),
                 "heap_pri": ((), "float64", 0.0),
@@ -129,6 +133,7 @@ class PlusLearner(TrainingRecord):
         self.team_fails = np.zeros((n, *self.vetoes.fails.shape), dtype=np.int32)
         self.team_tries = np.zeros((n, *self.vetoes.fails.shape), dtype=np.int32)
         self.veto_noisy = np.zeros(n, dtype=np.bool_)
+        self.scratch = np.empty((2, *task.start_vertices.shape), dtype=task.start_vertices.dtype)
         self._new_record(task)
 
     def arrays(self) -> PlusArrays:
@@ -137,12 +142,13 @@ class PlusLearner(TrainingRecord):
         return PlusArrays(
             t.keys, t.rowmap, t.size, t["q"], t["qx"], t["nxt"], t["rew"], t["code"], t["turn"],
             t["flags"],
-            t["tip"], t["tip_next"], t["safe"], t["proven"], t["taken"], t["pred_head"], self.edge_row,
+            t["tip"], t["tip_next"], t["safe"], t["proven"], t["taken"], t["real"], t["pred_head"], self.edge_row,
             self.edge_next,
             self.edge_count, t["heap_row"], t["heap_pri"], self.heap_size, t["heap_pos"],
             self.tip_count, self.tip_head, self.goal_cell, self.slips, self.own_exec,
             self.team_fails, self.team_tries, v.fails, v.tries, v.base, self.veto_noisy,
             self.tip_seen, self.counters, self.task.disc, self.task.disc_index,
+            self.scratch,
         )  # fmt: skip
 
     def _reserve_edges(self, headroom: int) -> None:
@@ -159,7 +165,7 @@ class PlusLearner(TrainingRecord):
     def train(self, first_episode: int, last_episode: int, rng: np.random.Generator) -> None:
         """Run training episodes first_episode … last_episode − 1 in the kernel."""
         task = self.task
-        headroom = task.max_cycles * task.n_robots + 2
+        headroom = row_headroom(task.max_cycles, task.n_robots, self.params.imagine)
         episode = first_episode
         buffers = new_buffers(task.start_vertices, task.max_cycles)
         while episode < last_episode:
