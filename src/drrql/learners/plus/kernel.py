@@ -32,7 +32,9 @@ computed for two heads that differ only in what an action never seen executed is
   of what the move could still earn: R_goal · γ_p^h, h the fewest local moves in which the tip,
   one cell per own turn, could reach that cell — optimism that only an improvement can pay, so
   exploration ends by itself at the best path the model allows. Terminal entries earn 0 before
-  and r after.
+  and r after. In the slip term an entry never seen counts as the best choice, except (with
+  ``fear_slips``, after the goal) one the mover's modules do not prove safe: the violation
+  reward, so that exploring seeks routes a slip does not break.
 
 **Backups.** Every observed move backs up the entry it revealed; a node whose value moved queues
 its predecessors with priority γ_p |ΔV|; between its turns each robot sweeps the ``budget``
@@ -51,7 +53,10 @@ kept for the ablations.
 **Inferred entries** (``infer_safe``): each MSAV module's key decides its classes, so an
 action whose every veto pair the mover's modules have seen succeed breaks nothing, and its
 entry is filled without executing it: the mover's cell moves by the action's displacement, to a
-node the robot has a row for (or onto the goal cell it saw).
+node the robot has a row for (or onto the goal cell it saw). With ``imagine``, once the robot
+has seen the goal and its own action slip, such a move from a node a real move reached creates
+the row of the node it leads to (imagined: it imagines no further), so that the sweeps value the
+routes one move off the real ones, where slips push the hose.
 
 **Vetoes**: MSAV's modules fed by the robot's own moves (commanded action) with the confidence
 rule of :mod:`drrql.vetoes`: the first failure vetoes until the robot has seen its action slip, a
