@@ -20,7 +20,7 @@ import pytest
 from drrql.config import RunConfig
 from drrql.distributed import RobotFailedError, Team, train_distributed
 from drrql.distributed.messages import Gate, Msg, baton_of, state_of
-from drrql.errors import ConfigError
+from drrql.errors import ConfigError, TrainingStoppedError
 from drrql.protocol import train
 from drrql.results import write_run
 
@@ -160,6 +160,32 @@ def test_manifest_counts_messages_per_local_move(msav_run: dict[str, Any]) -> No
     assert composed["bytes_per_episode"] > 0
 
 
+def test_a_resumed_run_counts_the_messages_of_the_whole_run(
+    msav_run: dict[str, Any], tmp_path: Path
+) -> None:
+    """Stopped after its first checkpoint and resumed in new processes, the run's ``messages``
+    are the uninterrupted run's: the checkpoint keeps the committed jobs' statistics."""
+    config, checkpoint, calls = msav_run["config"], tmp_path / "run.checkpoint.npz", [0]
+
+    def stop_soon() -> bool:
+        calls[0] += 1
+        return calls[0] > 2
+
+    with pytest.raises(TrainingStoppedError):
+        train_distributed(
+            config, 5, checkpoint=checkpoint, checkpoint_every=10, should_stop=stop_soon
+        )
+    result, extra = train_distributed(config, 5, checkpoint=checkpoint, checkpoint_every=10)
+    got, want = extra["messages"], msav_run["extra"]["messages"]
+    assert sorted(got) == sorted(want)
+    for kind in ("training", "round_robin_evaluation", "composed_evaluation"):
+        for field in ("messages", "episodes", "local_moves", "joint_actions"):
+            assert got[kind].get(field) == want[kind].get(field), (kind, field)
+        for name, size in want[kind]["bytes"].items():  # sequence numbers pickle to other sizes
+            assert got[kind]["bytes"][name] == pytest.approx(size, rel=0.02), (kind, name)
+    assert team_files(result, extra, tmp_path / "resumed") == msav_run["want"]
+
+
 @pytest.mark.parametrize(
     ("learner", "fields"),
     [
@@ -226,29 +252,53 @@ def killer(robot: str, at_job: int, sig: int, delay: float = 0.15) -> tuple[Any,
     return hook, when
 
 
+@pytest.fixture
+def backend(request: pytest.FixtureRequest) -> Any:
+    """The team backend of a parametrized test; Ray's local instance is shut down after it."""
+    if request.param == "ray":
+        ray = pytest.importorskip("ray")
+        yield "ray"
+        ray.shutdown()
+    else:
+        yield request.param
+
+
+#: Both team backends; Ray's start-up makes its runs slow (about a minute each on 2 cores).
+BACKENDS = ["processes", pytest.param("ray", marks=pytest.mark.slow)]
+
+
 @pytest.mark.slow
-def test_killed_robot_stops_the_run_and_keeps_the_checkpoint(tmp_path: Path) -> None:
+@pytest.mark.parametrize("backend", BACKENDS, indirect=True)
+def test_killed_robot_stops_the_run_and_keeps_the_checkpoint(tmp_path: Path, backend: str) -> None:
     config = small("drrql-msav", episodes=40)
     checkpoint = tmp_path / "run.checkpoint.npz"
     hook, when = killer("R2", at_job=8, sig=signal.SIGKILL)
     with pytest.raises(RobotFailedError, match="R2") as info:
         train_distributed(
-            config, 3, timeout=1.0, on_job=hook, checkpoint=checkpoint, checkpoint_every=10
-        )
+            config, 3, agents=backend, timeout=1.0, on_job=hook, checkpoint=checkpoint,
+            checkpoint_every=10,
+        )  # fmt: skip
     detected = info.value.detected_at - when["t"]
     assert detected < 1.0 + 0.5  # the bound: timeout + poll, with slack for a loaded machine
     assert info.value.robot == "R2"
     assert checkpoint.exists()  # the last checkpoint stays; the same call resumes from it
     want = inline_files(config, 3, tmp_path / "inline")
-    result, extra = train_distributed(config, 3, checkpoint=checkpoint, checkpoint_every=10)
+    result, extra = train_distributed(
+        config, 3, agents=backend, checkpoint=checkpoint, checkpoint_every=10
+    )
     assert team_files(result, extra, tmp_path / "resumed") == want
 
 
-def test_killed_robot_is_restarted_and_the_run_ends_as_uninterrupted(tmp_path: Path) -> None:
+@pytest.mark.parametrize("backend", BACKENDS, indirect=True)
+def test_killed_robot_is_restarted_and_the_run_ends_as_uninterrupted(
+    tmp_path: Path, backend: str
+) -> None:
     config = small("drrql-msav", slip=0.1)
     want = inline_files(config, 6, tmp_path / "inline")
     hook, when = killer("R3", at_job=4, sig=signal.SIGKILL)
-    result, extra = train_distributed(config, 6, restart=True, timeout=1.0, on_job=hook)
+    result, extra = train_distributed(
+        config, 6, agents=backend, restart=True, timeout=1.0, on_job=hook
+    )
     assert when.get("t")
     assert team_files(result, extra, tmp_path / "team") == want
     restarts = extra["messages"]["faults"]["restarts"]

@@ -319,6 +319,8 @@ def save_checkpoint(
         "eval_seconds": result.eval_seconds,
         "arrays": {name: _array_digest(a) for name, a in arrays.items()},
     }
+    if hasattr(learner, "checkpoint_meta"):  # a learner's own record beyond its arrays
+        meta["learner"] = learner.checkpoint_meta()
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
     path = Path(path)
     if path.exists():
@@ -377,6 +379,8 @@ def load_checkpoint(
         result.train_seconds = float(meta["train_seconds"])
         result.train_seconds_at = {int(e): float(t) for e, t in meta.get("train_seconds_at", [])}
         result.eval_seconds = float(meta["eval_seconds"])
+        if "learner" in meta and hasattr(learner, "restore_checkpoint_meta"):
+            learner.restore_checkpoint_meta(meta["learner"])
     except Exception as err:
         raise CheckpointError(where, f"cannot be restored ({type(err).__name__}: {err})") from None
     return int(episode)

@@ -635,6 +635,27 @@ class DistributedLearner(TrainingRecord):
     def nbytes(self) -> int:
         return int(sum(np.asarray(a).nbytes for a in self.state_arrays().values()))
 
+    def checkpoint_meta(self) -> dict[str, Any]:
+        """What a checkpoint keeps beyond the arrays: the committed jobs' message statistics and
+        the restarts, so that a resumed run's ``messages`` count the whole run."""
+        stats = {
+            key: {**{k: v for k, v in s.items() if k != "counts"}, "counts": s["counts"].as_dict()}
+            for key, s in self.team.stats.items()
+        }
+        return {"stats": stats, "restarts": self.team.restarts}
+
+    def restore_checkpoint_meta(self, meta: Mapping[str, Any]) -> None:
+        """Continue the statistics :meth:`checkpoint_meta` saved."""
+        for key, s in meta["stats"].items():
+            counts = Counts()
+            counts.messages.update(s["counts"]["messages"])
+            counts.bytes.update(s["counts"]["bytes"])
+            self.team.stats[key] = {
+                **{k: v for k, v in s.items() if k != "counts"},
+                "counts": counts,
+            }
+        self.team.restarts = list(meta["restarts"])
+
     def messages(self) -> dict[str, Any]:
         """The manifest's ``messages`` object (see :func:`drrql.distributed.summary`)."""
         from .summary import messages_summary
