@@ -4,6 +4,8 @@ optimum on small tasks, and an exact resume."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from test_drrql import TINY2, value_iteration
@@ -11,7 +13,7 @@ from test_drrql import TINY2, value_iteration
 from drrql import HoseTask
 from drrql.config import LearnerConfig, RunConfig
 from drrql.constants import DOWN, LEFT, NONE, RIGHT, UP
-from drrql.errors import ConfigError, TrainingStoppedError
+from drrql.errors import ConfigError, MemoryBudgetError, TrainingStoppedError
 from drrql.learners.plus import PlusLearner
 from drrql.learners.plus import kernel as plus_kernel
 from drrql.protocol import train
@@ -392,3 +394,18 @@ def test_fear_slips_values_an_unproven_slip_as_a_violation():
         ve, vx = plus_kernel.node_values(agent.arrays(), 0, row, agent.params, 0.5, lay)
         assert vx == pytest.approx(expected_vx, abs=1e-12)
         assert ve == pytest.approx(6.6201, abs=1e-12)
+
+
+def test_tables_past_the_memory_budget_stop_by_name():
+    """A growth of the tables that would pass ``memory_budget_gb`` is refused before it is
+    made, naming the field; within the budget the same run trains to the end."""
+    config = RunConfig.from_overrides(
+        {"learner": "drrql-plus", "episodes": 200, "max_cycles": 100, "memory_budget_gb": 0.01}
+    )
+    agent = PlusLearner(config.task, config.learner)
+    with pytest.raises(MemoryBudgetError, match="memory_budget_gb") as info:
+        agent.train(0, 200, np.random.default_rng(0))
+    assert "over the budget of 0.01 GiB" in str(info.value)
+    assert agent.nbytes() <= 0.01 * 2**30
+    roomy = PlusLearner(config.task, dataclasses.replace(config.learner, memory_budget_gb=1.0))
+    roomy.train(0, 200, np.random.default_rng(0))

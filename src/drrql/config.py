@@ -120,6 +120,11 @@ class LearnerConfig:
     proven safe by its veto modules and leads to a node it has no row for, it creates that row
     (imagined: its entries filled the same way), so that the sweeps value routes no real move
     has taken yet — the routes back from where a slip pushed the hose."""
+    memory_budget_gb: float = 4.0
+    """drrql-plus: the most GiB its arrays may hold (allocated capacity included). Training
+    stops with a MemoryBudgetError naming this field before a growth would pass it, so a task
+    too large for the machine fails by name instead of being killed (six robots at 10^4
+    episodes was measured to need over 20 GiB)."""
     fear_slips: bool = True
     """drrql-plus: once a goal was seen, the exploration value's slip term counts a move the
     vetoes do not prove safe, never seen executed at the node, as a violation (instead of as
@@ -163,6 +168,7 @@ class LearnerConfig:
             ("caution", 0.0, 1.0, False),
             ("veto_z", 0.0, 10.0, True),
             ("veto_confidence", 0.0, 1.0, True),
+            ("memory_budget_gb", 0.0, 1e4, True),
         ):
             value = _number(self, name)
             if not (lo < value <= hi if lo_open else lo <= value <= hi):

@@ -20,6 +20,11 @@ class CheckpointError(ValueError):
         super().__init__(f"{path}: {message}")
 
 
+class MemoryBudgetError(RuntimeError):
+    """A computation whose arrays would exceed its memory budget (the exact limit's reachable
+    set, a learner's tables); the message names the budget and how far over it is."""
+
+
 class TrainingStoppedError(Exception):
     """Training stopped on request (:func:`drrql.protocol.train`'s ``should_stop``) after
     ``episode`` episodes; ``checkpoint`` is the file that holds them (None when none was kept)."""

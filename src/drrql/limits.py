@@ -50,6 +50,7 @@ from numba import njit, prange
 
 from . import rules
 from .constants import ACTION_NAMES, GOAL, N_ACTIONS, OK
+from .errors import MemoryBudgetError
 from .results import peak_memory_mb
 from .search import joint_actions
 from .task import HoseTask
@@ -70,10 +71,6 @@ _FAIL = -2  # successor marker: the move violates a rule (value 0)
 _CUT = -3  # successor marker: a node first reached at depth H (value V_0 = 0)
 _EMPTY = np.int64(-1)  # hash-set key of a free slot
 _FIBONACCI = np.uint64(11400714819323198485)  # 2^64 / golden ratio
-
-
-class MemoryBudgetError(RuntimeError):
-    """The reachable set (with its successors and values) would exceed the memory budget."""
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ that runs it; :data:`SUBCOMMANDS` lists the registrars, so a new subcommand is o
 arguments and returns the exit status; it raises :class:`CliError` (or :class:`drrql.ConfigError`)
 for a bad argument, which :func:`main` prints as one line on stderr and turns into exit status 2.
 
-Exit statuses: 0 done, 1 an OS error or failed runs, 2 a bad argument (nothing was done),
+Exit statuses: 0 done, 1 an OS error, failed runs or a memory budget passed, 2 a bad argument (nothing was done),
 130 / 143 interrupted by SIGINT (Ctrl-C) / SIGTERM (what is kept is printed; a sweep resumes
 when the same command is run again).
 
@@ -25,7 +25,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from .. import __version__
-from ..errors import ConfigError, SweepFailedError, SweepInterruptedError
+from ..errors import ConfigError, MemoryBudgetError, SweepFailedError, SweepInterruptedError
 from .common import FORMATTER, PROG, CliError, Parser, parse_actions, parse_value
 from .deploy_cmd import add_deploy_command
 from .export_cmd import add_export_command
@@ -101,7 +101,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SweepInterruptedError as err:
         print(f"{where}: {err}; run the same command again to resume", file=sys.stderr)
         return 128 + err.signum
-    except SweepFailedError as err:
+    except (SweepFailedError, MemoryBudgetError) as err:
         print(f"{where}: error: {err}", file=sys.stderr)
         return 1
     except KeyboardInterrupt as err:

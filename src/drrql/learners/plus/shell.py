@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from ...constants import N_ACTIONS
+from ...errors import MemoryBudgetError
 from ...explore import EPSILON_GREEDY, SOFTMAX
 from ...tables import SparseTable
 from ...vetoes import check_key_layout, key_layout, new_vetoes
@@ -162,6 +163,18 @@ class PlusLearner(TrainingRecord):
             grown[:, : old.shape[1]] = old
             setattr(self, name, grown)
 
+    def _check_memory(self, headroom: int, episode: int) -> None:
+        """Refuse a growth of the tables (each doubles) that would pass ``memory_budget_gb``."""
+        rows = int(self.table.size.max()) + headroom > self.table.row_capacity
+        edges = int(self.edge_count.max()) + EDGES_PER_MOVE * headroom > self.edge_row.shape[1]
+        budget = self.cfg.memory_budget_gb * 2**30
+        if (rows or edges) and 2 * self.nbytes() > budget:
+            raise MemoryBudgetError(
+                f"memory_budget_gb: drrql-plus's arrays hold {self.nbytes() / 2**30:.2f} GiB "
+                f"after {episode} episodes and must double, over the budget of "
+                f"{self.cfg.memory_budget_gb:g} GiB; raise it or use a smaller task"
+            )
+
     def train(self, first_episode: int, last_episode: int, rng: np.random.Generator) -> None:
         """Run training episodes first_episode … last_episode − 1 in the kernel."""
         task = self.task
@@ -169,6 +182,7 @@ class PlusLearner(TrainingRecord):
         episode = first_episode
         buffers = new_buffers(task.start_vertices, task.max_cycles)
         while episode < last_episode:
+            self._check_memory(headroom, episode)
             self.table.reserve(headroom)
             self._reserve_edges(EDGES_PER_MOVE * headroom)
             episode = train_episodes(
