@@ -34,6 +34,7 @@ from drrql.cli import main
 from drrql.config import LearnerConfig, RunConfig
 from drrql.errors import CheckpointError, ConfigError, TrainingStoppedError
 from drrql.experiment_file import load_experiment, parse_experiment
+from drrql.learners import registry
 from drrql.results import (
     RUN_FILES,
     TIMING_KEYS,
@@ -44,7 +45,14 @@ from drrql.results import (
     verify_run,
     write_run,
 )
-from drrql.sweep import _cleanup, _locked, estimate_text, run_experiment
+from drrql.sweep import (
+    RUN_OVERHEAD_SECONDS,
+    _cleanup,
+    _duration,
+    _locked,
+    estimate_text,
+    run_experiment,
+)
 
 TINY = {
     "half_width": 3,
@@ -423,7 +431,11 @@ def test_the_expansion_states_the_run_count_and_an_estimate():
     )
     assert len(exp.runs) == 4000
     text = estimate_text(exp.runs, 2)
-    assert text.startswith("40,000,000 training episodes; estimate") and "h" in text
+    # each run's episodes at its learner's measured cost, over 2 workers, × 0.5 … 3
+    per_run = [10_000 * registry.get(n).episode_seconds + RUN_OVERHEAD_SECONDS for n in ("drrql", "team-ql")]  # fmt: skip
+    seconds = 2000 * sum(per_run)
+    lo, hi = _duration(0.5 * seconds / 2), _duration(3 * seconds / 2)
+    assert text.startswith(f"40,000,000 training episodes; estimate {lo} – {hi} on 2 worker(s)")
     with pytest.raises(ConfigError, match="more than 100,000 runs"):
         parse_experiment(
             {"name": "huge", "seeds": list(range(60_000)), "case": [{"learner": "drrql"}] * 1}

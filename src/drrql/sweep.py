@@ -36,6 +36,7 @@ from .errors import (
     SweepInterruptedError,
 )
 from .experiment_file import Experiment, RunSpec
+from .learners import registry
 from .sweep_workers import (
     DEFAULT_CHECKPOINT_EVERY,
     STOP_NAME,
@@ -49,9 +50,12 @@ from .sweep_workers import (
 
 #: Most parallel workers.
 MAX_WORKERS = 1024
-#: Seconds per training episode and worker used for the estimate, low and high: measured here on
-#: the paper's task (``quick``: 0.4 ms at n_e = 3,000; ``exp1``: 1.9 ms at n_e = 10^4 – 2·10^4).
-ESTIMATE_SECONDS_PER_EPISODE = (0.0004, 0.002)
+#: The estimate's range around the registry's measured cost per episode: runs with noise or on
+#: a harder task take longer, short runs of a learner that soon reaches the goal shorter.
+ESTIMATE_RANGE = (0.5, 3.0)
+#: Seconds each run adds beyond training: evaluations, checkpoints, the result files (measured:
+#: a Team-QL run of 5·10^5 episodes, 5.9 s wall for 2.7 s of training).
+RUN_OVERHEAD_SECONDS = 3.0
 LOCK_NAME = ".drrql-lock"
 
 
@@ -99,14 +103,18 @@ def _duration(seconds: float) -> str:
 
 
 def estimate_text(runs: tuple[RunSpec, ...] | list[RunSpec], workers: int) -> str:
-    """A rough time estimate for ``runs`` on ``workers`` workers (see
-    :data:`ESTIMATE_SECONDS_PER_EPISODE`)."""
+    """A rough time estimate for ``runs`` on ``workers`` workers: each run's episodes times its
+    learner's measured cost per episode (``LearnerSpec.episode_seconds``) and
+    :data:`RUN_OVERHEAD_SECONDS`, spread over the workers, within :data:`ESTIMATE_RANGE`."""
     episodes = sum(r.episodes for r in runs)
+    seconds = sum(
+        r.episodes * registry.get(r.learner).episode_seconds + RUN_OVERHEAD_SECONDS for r in runs
+    )
     lanes = max(1, min(workers, len(runs)))
-    lo, hi = (episodes * c / lanes for c in ESTIMATE_SECONDS_PER_EPISODE)
+    lo, hi = (seconds * c / lanes for c in ESTIMATE_RANGE)
     return (
         f"{episodes:,} training episodes; estimate {_duration(lo)} – {_duration(hi)} on "
-        f"{lanes} worker(s) (0.4 – 2 ms per episode on the paper's task here)"
+        f"{lanes} worker(s) (each learner's time per episode on the paper's task here)"
     )
 
 

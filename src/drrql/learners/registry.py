@@ -49,6 +49,10 @@ class LearnerSpec:
     """This learner's own value of config fields whose default is None ("the learner's default")."""
     colour: str | None = None
     """A fixed figure colour, so the learner looks the same in every figure (None: assigned)."""
+    episode_seconds: float = 1e-3
+    """Training seconds per episode on the paper's task at n_e = 10^4 (defaults, one core of the
+    2-core development machine; ``benchmarks/bench_episode_cost.py``, docs/benchmarks/
+    episode_cost.json): sweeps estimate their time from it."""
 
     def __post_init__(self) -> None:
         if self.family not in FAMILIES:
@@ -72,49 +76,58 @@ LEARNERS: tuple[LearnerSpec, ...] = (
         "drrql-msav", "round_robin", "D-RR-QL+MSAV", _RR,
         "communication-free D-RR-QL (Eq. 12) with modular state-action vetoes (the paper's learner)",
         options={"variant": "communication_free"}, defaults={"vetoes": True}, colour="#1f77b4",
+        episode_seconds=0.00041,
     ),
     LearnerSpec(
         "drrql", "round_robin", "D-RR-QL", _RR,
         "communication-free D-RR-QL (Eq. 12) without vetoes",
         options={"variant": "communication_free"}, defaults={"vetoes": False}, colour="#ff7f0e",
+        episode_seconds=4.6e-06,
     ),
     LearnerSpec(
         "drrql-comm", "round_robin", "D-RR-QL comm.", _RR,
         "communicating one-step D-RR-QL: the next robot's max is the message; with MSAV",
         options={"variant": "communicating"}, defaults={"vetoes": True}, colour="#17becf",
+        episode_seconds=0.00055,
     ),
     LearnerSpec(
         "centralized", "round_robin", "centralized RR-QL", _RR,
         "centralized round-robin Q-learning C-RR-SG (Eq. 11): one table Q(s, a, i); with MSAV",
         options={"variant": "centralized"}, defaults={"vetoes": True}, colour="#8c564b",
+        episode_seconds=0.00044,
     ),
     LearnerSpec(
         "drrql-plus", "round_robin", "drrql-plus", "drrql.learners.plus.shell:PlusLearner",
         "D-RR-QL's robots with their own cycle models: prioritized sweeping, directed "
         "exploration, noise-proof vetoes (beyond the paper)",
         defaults={"vetoes": True}, colour="#000000",
+        episode_seconds=0.00063,
     ),
     LearnerSpec(
         "team-ql", "joint", "Team-QL", "drrql.learners.joint.team_ql:TeamQLearner",
         "Team Q-learning (Littman 2001): one Q over states × 5^N joint actions",
         colour="#d62728",
+        episode_seconds=1.8e-05,
     ),
     LearnerSpec(
         "distributed-ql", "joint", "D-QL", "drrql.learners.joint.independent:DistributedQLearner",
         "Distributed Q-learning (Lauer & Riedmiller 2000): optimistic Q_i, π on strict improvement",
         colour="#2ca02c",
+        episode_seconds=2.1e-06,
     ),
     LearnerSpec(
         "coordinated-rl", "joint", "C-RL",
         "drrql.learners.joint.coordinated_rl:CoordinatedRLearner",
         "Coordinated RL (Guestrin et al. 2002): edge factors on the hose chain, variable elimination",
         colour="#9467bd",
+        episode_seconds=6.5e-06,
     ),
     LearnerSpec(
         "hysteretic-ql", "joint", "Hysteretic-QL",
         "drrql.learners.joint.independent:HystereticQLearner",
         "Hysteretic Q-learning (Matignon et al. 2007): independent Q_i, rates α (δ ≥ 0), β < α",
         colour="#e377c2",
+        episode_seconds=2.2e-06,
     ),
 )  # fmt: skip
 
