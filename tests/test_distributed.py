@@ -160,6 +160,7 @@ def test_manifest_counts_messages_per_local_move(msav_run: dict[str, Any]) -> No
     assert composed["bytes_per_episode"] > 0
 
 
+@pytest.mark.slow  # two team runs: about 10 s
 def test_a_resumed_run_counts_the_messages_of_the_whole_run(
     msav_run: dict[str, Any], tmp_path: Path
 ) -> None:
