@@ -16,6 +16,7 @@ from drrql.constants import DOWN, LEFT, NONE, RIGHT, UP
 from drrql.errors import ConfigError, MemoryBudgetError, TrainingStoppedError
 from drrql.learners.plus import PlusLearner
 from drrql.learners.plus import kernel as plus_kernel
+from drrql.learners.plus import values as plus_values
 from drrql.protocol import train
 from drrql.search import fewest_round_robin_moves
 from drrql.vetoes import is_vetoed, module_keys, wilson_lower
@@ -96,7 +97,7 @@ def test_prioritized_sweeping_reaches_value_iteration():
     a, p, lay = agent.arrays(), agent.params, config.task.layout
     for i in range(config.task.n_robots):
         while a.heap_size[i]:
-            plus_kernel.plan(a, i, p._replace(budget=10_000), np.random.default_rng(0), lay)
+            plus_values.plan(a, i, p._replace(budget=10_000), np.random.default_rng(0), lay)
         rows = int(a.size[i])
         nxt, rew, safe = a.nxt[i, :rows], a.rew[i, :rows], a.safe[i, :rows]
         q = np.zeros((rows, 5))
@@ -391,7 +392,7 @@ def test_fear_slips_values_an_unproven_slip_as_a_violation():
         observe(agent, s1, 0, RIGHT)
         observe(agent, s0, 0, RIGHT)
         row = agent.table.row(0, LINE.encode(s0))
-        ve, vx = plus_kernel.node_values(agent.arrays(), 0, row, agent.params, 0.5, lay)
+        ve, vx = plus_values.node_values(agent.arrays(), 0, row, agent.params, 0.5, lay)
         assert vx == pytest.approx(expected_vx, abs=1e-12)
         assert ve == pytest.approx(6.6201, abs=1e-12)
 

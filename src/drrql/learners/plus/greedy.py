@@ -25,15 +25,9 @@ from ...tables import find_row
 from ...vetoes import COLLISION_MODULE, allowed_actions, key_allowed, module_keys
 from ..round_robin.compose import add_entry
 from ..round_robin.kernel import UTS_CODE
-from .kernel import (
-    ALL_ACTIONS,
-    TERMINAL,
-    UNKNOWN,
-    displaced_code,
-    node_values,
-    slip_estimate,
-    task_value,
-)
+from .arrays import ALL_ACTIONS, TERMINAL, UNKNOWN
+from .kernel import displaced_code
+from .values import node_values, slip_estimate, task_value
 
 
 @njit(cache=True)
