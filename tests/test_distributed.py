@@ -205,6 +205,22 @@ def test_processes_equal_inline(tmp_path: Path, learner: str, fields: dict[str, 
         assert 0 < training["value_messages_per_local_move"] < 1.0  # none after a terminal move
 
 
+def plus_config(**fields: Any) -> RunConfig:
+    """drrql-plus on a goal one cell off the tip's start: under slip 0.1 its robots see the goal
+    (episode 19 on seed 3), then imagine rows and plan from them, within 40 episodes."""
+    return small("drrql-plus", **{"slip": 0.1, "goal": [0, 1], "episodes": 40, **fields})
+
+
+def test_processes_equal_inline_plus(tmp_path: Path) -> None:
+    config = plus_config()
+    want = inline_files(config, 3, tmp_path / "inline")
+    result, extra = train_distributed(config, 3, agents="processes")
+    assert team_files(result, extra, tmp_path / "team") == want
+    assert result.learner.foreign_rows() == 0
+    assert result.first_train_goal >= 0  # the goal and the imagined rows were covered
+    assert extra["messages"]["training"]["messages"]["observation"] == 4 * result.local_moves
+
+
 @pytest.mark.slow
 def test_authors_code_preset_equal_inline(tmp_path: Path) -> None:
     config = RunConfig.from_overrides(
@@ -217,10 +233,14 @@ def test_authors_code_preset_equal_inline(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_ray_equal_inline(tmp_path: Path) -> None:
+@pytest.mark.parametrize("learner", ["drrql-msav", "drrql-plus"])
+def test_ray_equal_inline(tmp_path: Path, learner: str) -> None:
     """Ray actors (a local instance, 2 CPUs): about a minute on 2 cores."""
     ray = pytest.importorskip("ray")
-    config = small("drrql-msav", episodes=20, max_cycles=30)
+    if learner == "drrql-plus":
+        config = plus_config(episodes=25)
+    else:
+        config = small("drrql-msav", episodes=20, max_cycles=30)
     want = inline_files(config, 4, tmp_path / "inline")
     try:
         result, extra = train_distributed(config, 4, agents="ray")
@@ -308,6 +328,19 @@ def test_killed_robot_is_restarted_and_the_run_ends_as_uninterrupted(
     rounds = extra["agreement"]["rounds"]
     assert len(rounds) == 2 and rounds[1]["order"] == ["R1", "R2", "R3", "R4"]
     assert ["R3", 1] in rounds[1]["members"] and ["R3", 0] in rounds[0]["members"]
+
+
+@pytest.mark.slow
+def test_killed_plus_robot_is_restarted_and_the_run_ends_as_uninterrupted(tmp_path: Path) -> None:
+    """drrql-plus's restart: the replacement loads its own checkpoint (its model, sweeps' queue
+    and vetoes), the others roll back, and the run ends as the inline run."""
+    config = plus_config()
+    want = inline_files(config, 3, tmp_path / "inline")
+    hook, when = killer("R2", at_job=3, sig=signal.SIGKILL)
+    result, extra = train_distributed(config, 3, restart=True, timeout=1.0, on_job=hook)
+    assert when.get("t")
+    assert team_files(result, extra, tmp_path / "team") == want
+    assert [r["robot"] for r in extra["messages"]["faults"]["restarts"]] == ["R2"]
 
 
 @pytest.mark.slow

@@ -5,6 +5,7 @@
 - :mod:`.transport` — :mod:`multiprocessing.connection` endpoints (Unix sockets or TCP);
 - :mod:`.robot_kernel` — one robot's share of the compiled D-RR-QL loop;
 - :mod:`.robot`, :mod:`.world` — the robot and environment processes;
+- :mod:`.plus_robot` — a drrql-plus robot process (its own model, sweeps and vetoes);
 - :mod:`.agreement` — the turn-order agreement;
 - :mod:`.team` — the coordinator: processes or Ray actors, failure detection, restarts;
 - :mod:`.deploy` — a trained run's composed policy played by messages only.
@@ -20,7 +21,6 @@ from typing import Any
 
 from .team import (
     BACKENDS,
-    DISTRIBUTABLE,
     DistributedError,
     DistributedLearner,
     RobotFailedError,
@@ -30,7 +30,6 @@ from .team import (
 
 __all__ = [
     "BACKENDS",
-    "DISTRIBUTABLE",
     "DistributedError",
     "DistributedLearner",
     "RobotFailedError",

@@ -91,7 +91,7 @@ class Robot:
         self.new = np.empty_like(self.verts)
         self.scratch = np.empty_like(self.verts)
         self.arrays = self.learner.arrays()
-        self.pend = self.learner.pending
+        self.pend: Any = getattr(self.learner, "pending", None)  # D-RR-QL's open cycles (Eq. 12)
         self.tamper_plan: dict[str, Any] = spec.get("faults") or {}
         if spec.get("restore"):
             self.load(load_npz(spec["checkpoint"]))
@@ -287,12 +287,16 @@ class Robot:
         self.verts[:] = self.task.start_vertices
         self.code = int(self.task.encode(self.task.start_positions))
         if self.mode == TRAIN:
-            self.pend.row[self.index] = -1
-            self.pend.after_row[self.index] = -1
-            self.learner.trace_len[self.index] = 0
             self.temperature = schedule(self.p.temp0, self.p.temp_min, episode, self.p.n_episodes)
-            if self.learner.table.reserve(self.task.max_cycles * self.n + 2):
-                self.arrays = self.learner.arrays()
+            self.start_training_episode()
+
+    def start_training_episode(self) -> None:
+        """This robot's part of a training episode's start: its open cycle and traces reset."""
+        self.pend.row[self.index] = -1
+        self.pend.after_row[self.index] = -1
+        self.learner.trace_len[self.index] = 0
+        if self.learner.table.reserve(self.task.max_cycles * self.n + 2):
+            self.arrays = self.learner.arrays()
 
     def mover_of(self, step: int) -> str:
         return self.order[step % self.n]
@@ -347,49 +351,42 @@ class Robot:
     def act(self) -> None:
         """My turn: choose and execute (the move goes to the environment)."""
         if self.mode == TRAIN:
-            row, action, executed = rk.choose(
-                self.lay, self.disc_index, self.p, self.index, self.verts, self.code,
-                self.temperature, self.rng, self.arrays, self.pend, self.scratch,
-            )  # fmt: skip
+            row, action, executed = self.choose()
         else:
-            action, executed = rk.greedy_choice(
-                self.lay, self.disc_index, self.p, self.index, self.verts, self.code, self.rng,
-                self.arrays, self.scratch,
-            )  # fmt: skip
-            row = -1
+            (action, executed), row = self.greedy(), -1
         self.moved = (int(row), int(action), int(executed))
         self.send(WORLD, "action", self.episode, self.t, int(executed))
         self.tamper_after_action()
 
+    def choose(self) -> tuple[int, int, int]:
+        """Training: (my row, commanded action, executed action) at the current state."""
+        return rk.choose(
+            self.lay, self.disc_index, self.p, self.index, self.verts, self.code,
+            self.temperature, self.rng, self.arrays, self.pend, self.scratch,
+        )  # fmt: skip
+
+    def greedy(self) -> tuple[int, int]:
+        """Evaluation: (my greedy action, the executed one after slip)."""
+        return rk.greedy_choice(
+            self.lay, self.disc_index, self.p, self.index, self.verts, self.code, self.rng,
+            self.arrays, self.scratch,
+        )  # fmt: skip
+
     def observe(self, mine: bool) -> bool:
         """The broadcast of step t: learn from it, hand the turn on if I moved."""
         assert self.obs is not None
-        mover, outcome, bits, reward, next_code, truncated = self.obs.body
+        body = self.obs.body
+        outcome, next_code, truncated = body[1], body[4], body[5]
         ended = outcome != OK or truncated
-        if self.mode == TRAIN:
-            if mine and not self.learn_own(outcome, bits, reward, next_code):
-                return False  # waiting for the value message
-            if not mine:
-                rk.collect(self.p, self.index, reward, self.pend)
-                if outcome != OK:
-                    rk.episode_ends(
-                        self.p, self.index, mover, outcome, reward, -1, -1, self.arrays, self.pend
-                    )
-                elif self.p.variant == 1 and self.mover_of(self.t + 1) == self.name:
-                    decode_state_into(next_code, self.lay, self.disc, self.new)
-                    value = rk.value_message(
-                        self.lay, self.disc_index, self.p, self.index, self.new, next_code,
-                        self.arrays, self.scratch,
-                    )  # fmt: skip
-                    self.send(self.mover_of(self.t), "value", self.episode, self.t, float(value))
+        if self.mode == TRAIN and not self.learn(mine, body):
+            return False  # waiting for the value message
         if outcome == OK:
             decode_state_into(next_code, self.lay, self.disc, self.verts)
             self.code = int(next_code)
-            if truncated and self.mode == TRAIN and self.index == 0:
-                rk.truncation(
-                    self.lay, self.disc_index, self.p, self.verts, self.code, self.arrays,
-                    self.pend, self.scratch,
-                )  # fmt: skip
+            if self.mode == TRAIN:
+                self.moved_on(body)
+        if ended and self.mode == TRAIN:
+            self.training_episode_over()
         if mine:
             self.pass_baton(ended)
         self.obs, self.moved = None, None
@@ -398,6 +395,38 @@ class Robot:
         else:
             self.end_episode()
         return True
+
+    def learn(self, mine: bool, body: tuple[Any, ...]) -> bool:
+        """Training: learn from the broadcast of step t (``body``: mover, outcome, bits, reward,
+        next state code, truncated); False while a message it needs is missing."""
+        mover, outcome, bits, reward, next_code, _ = body
+        if mine:
+            return self.learn_own(outcome, bits, reward, next_code)
+        rk.collect(self.p, self.index, reward, self.pend)
+        if outcome != OK:
+            rk.episode_ends(
+                self.p, self.index, mover, outcome, reward, -1, -1, self.arrays, self.pend
+            )
+        elif self.p.variant == 1 and self.mover_of(self.t + 1) == self.name:
+            decode_state_into(next_code, self.lay, self.disc, self.new)
+            value = rk.value_message(
+                self.lay, self.disc_index, self.p, self.index, self.new, next_code, self.arrays,
+                self.scratch,
+            )  # fmt: skip
+            self.send(self.mover_of(self.t), "value", self.episode, self.t, float(value))
+        return True
+
+    def moved_on(self, body: tuple[Any, ...]) -> None:
+        """Training: the state has moved on to ``self.verts`` (robot 1 closes its cycle at
+        truncation, Eq. 12 bootstrapping on the last state)."""
+        if body[5] and self.index == 0:
+            rk.truncation(
+                self.lay, self.disc_index, self.p, self.verts, self.code, self.arrays, self.pend,
+                self.scratch,
+            )  # fmt: skip
+
+    def training_episode_over(self) -> None:
+        """Training: the episode ended (nothing to do for D-RR-QL)."""
 
     def learn_own(self, outcome: int, bits: int, reward: float, next_code: int) -> bool:
         """The mover's learning from its own move; False while the value message is missing."""
@@ -472,12 +501,7 @@ class Robot:
                 )
                 m = len(codes)
             out = (np.empty(size, dtype=np.int64), np.empty(size), np.empty(size, dtype=np.bool_))
-            rows = np.empty(max(m, 1), dtype=np.int64)
-            verts = np.empty_like(self.verts)
-            action, m2 = rk.compose_step(
-                self.lay, self.disc, self.disc_index, self.p, self.index, self.arrays, message, m,
-                out, rows, verts, self.scratch,
-            )  # fmt: skip
+            action, m2 = self.compose(message, m, out)
             assert self.rng is not None
             executed = int(rk.slip_action(action, self.lay, self.rng))
             self.moved = (-1, int(action), executed)
@@ -507,6 +531,17 @@ class Robot:
         else:
             self.t += 1
         return True
+
+    def compose(
+        self, message: tuple[np.ndarray, ...], m: int, out: tuple[np.ndarray, ...]
+    ) -> tuple[int, int]:
+        """My part of Eq. 15 on the received ``message`` (its first ``m`` entries): (my action,
+        the size of the message to send on, written into ``out``)."""
+        rows = np.empty(max(m, 1), dtype=np.int64)
+        return rk.compose_step(
+            self.lay, self.disc, self.disc_index, self.p, self.index, self.arrays, message, m,
+            out, rows, np.empty_like(self.verts), self.scratch,
+        )  # fmt: skip
 
     def buffers_size(self) -> int:
         from ..learners.round_robin.compose import MAX_MESSAGE
@@ -538,8 +573,10 @@ class Robot:
 
 def robot_main(spec: dict[str, Any]) -> None:
     """Entry point of a robot process (``multiprocessing`` target or Ray actor method)."""
+    from ..learners import registry
+
     faulthandler.register(signal.SIGUSR1)  # kill -USR1 PID: print its threads' stacks
-    robot = Robot(spec)
+    robot = registry.get(spec["config"]["learner"]["learner"]).robot_class()(spec)
     try:
         robot.run()
     finally:

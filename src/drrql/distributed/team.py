@@ -50,8 +50,6 @@ STARTUP_SECONDS = 600.0
 #: The longest a command's reply may take while every member is alive (a job's end included).
 REPLY_SECONDS = 3600.0
 BACKENDS = ("inline", "processes", "ray")
-#: Learners that have one table per robot, hence a process per robot.
-DISTRIBUTABLE = ("drrql", "drrql-msav", "drrql-comm")
 
 
 class DistributedError(RuntimeError):
@@ -81,12 +79,14 @@ class _MemberLostError(Exception):
 
 def check_distributable(config: RunConfig) -> None:
     """Refuse a learner that has no per-robot split."""
+    from ..learners import registry
+
     name = config.learner.learner
-    if name not in DISTRIBUTABLE:
+    if not registry.get(name).robot:
         raise ConfigError(
             "agents",
             f"learner {name!r} cannot run one process per robot (choose one of "
-            f"{', '.join(DISTRIBUTABLE)}): "
+            f"{', '.join(registry.distributable())}): "
             + (
                 "centralized C-RR-SG keeps one table for all robots"
                 if name == "centralized"

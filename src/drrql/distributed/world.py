@@ -61,6 +61,13 @@ class World:
         self.mode: str | None = None
         self.running = True
         self.moves: list[list[int]] = []  # an evaluation episode's executed actions
+        #: whether the robots read the executed action off the broadcast (drrql-plus)
+        self.mover_cell = getattr(self.robot_class(), "OBSERVES_MOVER_CELL", False)
+
+    def robot_class(self) -> type:
+        from ..learners import registry
+
+        return registry.get(self.config.learner.learner).robot_class()
 
     def warm_up(self) -> None:
         """Compile (or load from numba's cache) every step before saying hello."""
@@ -196,7 +203,11 @@ class World:
             if self.mode != TRAIN:
                 self.ret, self.discount = rk.accumulate(self.ret, self.discount, reward, self.gamma)
         truncated = outcome == OK and self.t + 1 == self.limit
-        body = (mover, int(outcome), int(bits), float(reward), int(next_code), truncated)
+        body: tuple[Any, ...] = (
+            mover, int(outcome), int(bits), float(reward), int(next_code), truncated
+        )  # fmt: skip
+        if self.mover_cell and self.mode == TRAIN:  # the mover's cell after the move
+            body += (int(self.new[mover + 1, 0]), int(self.new[mover + 1, 1]))
         for k in range(self.n):
             self.ep.send(
                 robot_name(k), self.ep.make("observation", self.job, self.episode, self.t, body)

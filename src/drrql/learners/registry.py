@@ -49,6 +49,9 @@ class LearnerSpec:
     """This learner's own value of config fields whose default is None ("the learner's default")."""
     colour: str | None = None
     """A fixed figure colour, so the learner looks the same in every figure (None: assigned)."""
+    robot: str | None = None
+    """``"package.module:Class"`` of the process that runs one robot of this learner
+    (``--agents processes|ray``, :mod:`drrql.distributed`); None: it has no per-robot split."""
     episode_seconds: float = 1e-3
     """Training seconds per episode on the paper's task at n_e = 10^4 (defaults, one core of the
     2-core development machine; ``benchmarks/bench_episode_cost.py``, docs/benchmarks/
@@ -57,18 +60,31 @@ class LearnerSpec:
     def __post_init__(self) -> None:
         if self.family not in FAMILIES:
             raise ValueError(f"family: {self.family!r} is not allowed; choose {FAMILIES}")
-        if ":" not in self.target:
-            raise ValueError(f"target: {self.target!r} is not 'module:Class'")
+        for name in ("target", "robot"):
+            value = getattr(self, name)
+            if value is not None and ":" not in value:
+                raise ValueError(f"{name}: {value!r} is not 'module:Class'")
         object.__setattr__(self, "options", MappingProxyType(dict(self.options)))
         object.__setattr__(self, "defaults", MappingProxyType(dict(self.defaults)))
 
     def load(self) -> type:
         """The learner class (imported now)."""
-        module, _, name = self.target.partition(":")
-        return getattr(importlib.import_module(module), name)
+        return _import(self.target)
+
+    def robot_class(self) -> type:
+        """The class of this learner's robot process (imported now; see ``robot``)."""
+        if not self.robot:
+            raise ConfigError("agents", f"learner {self.name!r} has no per-robot split")
+        return _import(self.robot)
+
+
+def _import(target: str) -> type:
+    module, _, name = target.partition(":")
+    return getattr(importlib.import_module(module), name)
 
 
 _RR = "drrql.learners.round_robin.shell:RoundRobinLearner"
+_RR_ROBOT = "drrql.distributed.robot:Robot"
 
 #: Every shipped learner, in the order ``--help``, figures and tables list them.
 LEARNERS: tuple[LearnerSpec, ...] = (
@@ -76,19 +92,19 @@ LEARNERS: tuple[LearnerSpec, ...] = (
         "drrql-msav", "round_robin", "D-RR-QL+MSAV", _RR,
         "communication-free D-RR-QL (Eq. 12) with modular state-action vetoes (the paper's learner)",
         options={"variant": "communication_free"}, defaults={"vetoes": True}, colour="#1f77b4",
-        episode_seconds=0.00041,
+        robot=_RR_ROBOT, episode_seconds=0.00041,
     ),
     LearnerSpec(
         "drrql", "round_robin", "D-RR-QL", _RR,
         "communication-free D-RR-QL (Eq. 12) without vetoes",
         options={"variant": "communication_free"}, defaults={"vetoes": False}, colour="#ff7f0e",
-        episode_seconds=4.6e-06,
+        robot=_RR_ROBOT, episode_seconds=4.6e-06,
     ),
     LearnerSpec(
         "drrql-comm", "round_robin", "D-RR-QL comm.", _RR,
         "communicating one-step D-RR-QL: the next robot's max is the message; with MSAV",
         options={"variant": "communicating"}, defaults={"vetoes": True}, colour="#17becf",
-        episode_seconds=0.00055,
+        robot=_RR_ROBOT, episode_seconds=0.00055,
     ),
     LearnerSpec(
         "centralized", "round_robin", "centralized RR-QL", _RR,
@@ -101,6 +117,7 @@ LEARNERS: tuple[LearnerSpec, ...] = (
         "D-RR-QL's robots with their own cycle models: prioritized sweeping, directed "
         "exploration, noise-proof vetoes (beyond the paper)",
         defaults={"vetoes": True}, colour="#000000",
+        robot="drrql.distributed.plus_robot:PlusRobot",
         episode_seconds=0.00063,
     ),
     LearnerSpec(
@@ -170,6 +187,11 @@ def get(name: str) -> LearnerSpec:
 def names_of(family: str) -> tuple[str, ...]:
     """The learners of one family."""
     return tuple(name for name, spec in _REGISTRY.items() if spec.family == family)
+
+
+def distributable() -> tuple[str, ...]:
+    """The learners that can run one process per robot (their row names a ``robot`` class)."""
+    return tuple(name for name, spec in _REGISTRY.items() if spec.robot)
 
 
 def display_name(name: str) -> str:

@@ -162,77 +162,91 @@ def evaluate_round_robin_plus(lay, disc_index, start, p, max_cycles, rng, a):
 
 
 @njit(cache=True)
-def composed_actions_plus(lay, disc, disc_index, p, code0, a, actions, buffers):
-    """The composed joint action at ``code0`` (Eq. 15, as :mod:`..round_robin.compose`) with
-    drrql-plus's prediction (:func:`predict_executed`) and, at a predicted state robot i has no
-    row for, :func:`unseen_node_values`. Under noise the predicted states are many: robot i
-    chooses among the actions safe in the likeliest one, by the expected value over all of them,
-    an action its vetoes forbid in a state counting the violation reward there (demanding it be
-    safe in every state a slip might have led to leaves only ``none``). With
-    ``simultaneous_safe``, robot i waits (``none``) when its composed action fails its collision
-    module in the start state: the robots move at once, so the ones composed before it may not
-    have left their cells yet when it moves."""
-    codes, probs, terminal, codes2, probs2, terminal2, rows, verts, scratch = buffers
+def compose_robot_plus(
+    lay, disc, disc_index, p, i, a, start, message, m, out, rows, safe, verts, scratch
+):
+    """Robot i's part of the composed joint action (Eq. 15, as :mod:`..round_robin.compose`)
+    with drrql-plus's prediction (:func:`predict_executed`) and, at a predicted state robot i has
+    no row for, :func:`unseen_node_values`. ``message`` (codes, probs, terminal; its first ``m``
+    entries) holds the states its predecessors' actions may lead to from ``start``; returns
+    (its action, the size of the message it sends on, written into ``out``).
+
+    Under noise the predicted states are many: robot i chooses among the actions safe in the
+    likeliest one, by the expected value over all of them, an action its vetoes forbid in a
+    state counting the violation reward there (demanding it be safe in every state a slip
+    might have led to leaves only ``none``). With ``simultaneous_safe``, robot i waits
+    (``none``) when its composed action fails its collision module in ``start``: the robots
+    move at once, so the ones composed before it may not have left their cells yet."""
+    codes, probs, terminal = message
+    codes2, probs2, terminal2 = out
     n = lay.n_robots
-    m = 1
-    codes[0], probs[0], terminal[0] = code0, 1.0, False
     values = np.zeros(N_ACTIONS)
     seen = np.zeros(N_ACTIONS)
+    allowed, likeliest = ALL_ACTIONS, 0.0
+    live = 0
+    for j in range(m):
+        rows[j] = -1
+        if terminal[j]:
+            continue
+        live += 1
+        decode_state_into(codes[j], lay, disc, verts)
+        row = find_row(a.keys, a.rowmap, i, codes[j] * n + i)
+        rows[j] = row
+        if row >= 0:
+            safe[j] = ALL_ACTIONS
+            if p.vetoes:
+                safe[j] = allowed_actions(
+                    a.veto_fails, a.veto_tries, a.veto_base, i, verts, a.flags[i, row], lay,
+                    disc_index, p.veto_threshold, p.veto_z, a.veto_noisy[i],
+                )  # fmt: skip
+            for b in range(N_ACTIONS):
+                seen[b] = task_value(a, i, row, b, lay)
+        else:
+            safe[j] = unseen_node_values(a, i, verts, codes[j], p, lay, disc_index, scratch, seen)
+        for b in range(N_ACTIONS):  # where the vetoes say b fails, it earns the violation
+            values[b] += probs[j] * (seen[b] if safe[j] >> b & 1 else lay.violation_reward)
+        if probs[j] > likeliest:  # choose among the actions safe in the likeliest state
+            allowed, likeliest = safe[j], probs[j]
+    best = NONE
+    if live > 0:
+        top = -np.inf
+        for b in range(N_ACTIONS):
+            if allowed >> b & 1 and values[b] > top:
+                top, best = values[b], b
+    if p.vetoes and p.simultaneous_safe:  # wait while the move is unsafe at the start
+        key = a.veto_base[COLLISION_MODULE] + obstacle_flags(start, i, lay, scratch, True)
+        start_safe = key_allowed(
+            a.veto_fails, a.veto_tries, i, key, p.veto_threshold, p.veto_z, a.veto_noisy[i]
+        )
+        if not (start_safe >> best & 1):
+            best = NONE
+    m2 = 0
+    for j in range(m):
+        if terminal[j]:
+            m2 = add_entry(codes2, probs2, terminal2, m2, codes[j], probs[j], True)
+        else:
+            m2 = predict_executed(
+                a, p, i, rows[j], safe[j], best, codes[j], probs[j], False, codes2, probs2,
+                terminal2, m2,
+            )  # fmt: skip
+    return best, m2
+
+
+@njit(cache=True)
+def composed_actions_plus(lay, disc, disc_index, p, code0, a, actions, buffers):
+    """The composed joint action at ``code0``: :func:`compose_robot_plus` for each robot in
+    turn, each on the message of the one before."""
+    codes, probs, terminal, codes2, probs2, terminal2, rows, verts, scratch = buffers
+    codes[0], probs[0], terminal[0] = code0, 1.0, False
+    m = 1
     start = np.empty_like(verts)
     decode_state_into(code0, lay, disc, start)
     safe = np.empty(rows.shape[0], dtype=np.int64)  # robot i's safe set at each predicted state
-    for i in range(n):
-        allowed, likeliest = ALL_ACTIONS, 0.0
-        values[:] = 0.0
-        live = 0
-        for j in range(m):
-            rows[j] = -1
-            if terminal[j]:
-                continue
-            live += 1
-            decode_state_into(codes[j], lay, disc, verts)
-            row = find_row(a.keys, a.rowmap, i, codes[j] * n + i)
-            rows[j] = row
-            if row >= 0:
-                safe[j] = ALL_ACTIONS
-                if p.vetoes:
-                    safe[j] = allowed_actions(
-                        a.veto_fails, a.veto_tries, a.veto_base, i, verts, a.flags[i, row], lay,
-                        disc_index, p.veto_threshold, p.veto_z, a.veto_noisy[i],
-                    )  # fmt: skip
-                for b in range(N_ACTIONS):
-                    seen[b] = task_value(a, i, row, b, lay)
-            else:
-                safe[j] = unseen_node_values(
-                    a, i, verts, codes[j], p, lay, disc_index, scratch, seen
-                )
-            for b in range(N_ACTIONS):  # where the vetoes say b fails, it earns the violation
-                values[b] += probs[j] * (seen[b] if safe[j] >> b & 1 else lay.violation_reward)
-            if probs[j] > likeliest:  # choose among the actions safe in the likeliest state
-                allowed, likeliest = safe[j], probs[j]
-        best = NONE
-        if live > 0:
-            top = -np.inf
-            for b in range(N_ACTIONS):
-                if allowed >> b & 1 and values[b] > top:
-                    top, best = values[b], b
-        if p.vetoes and p.simultaneous_safe:  # wait while the move is unsafe at the start
-            key = a.veto_base[COLLISION_MODULE] + obstacle_flags(start, i, lay, scratch, True)
-            start_safe = key_allowed(
-                a.veto_fails, a.veto_tries, i, key, p.veto_threshold, p.veto_z, a.veto_noisy[i]
-            )
-            if not (start_safe >> best & 1):
-                best = NONE
-        actions[i] = best
-        m2 = 0
-        for j in range(m):
-            if terminal[j]:
-                m2 = add_entry(codes2, probs2, terminal2, m2, codes[j], probs[j], True)
-            else:
-                m2 = predict_executed(
-                    a, p, i, rows[j], safe[j], best, codes[j], probs[j], False, codes2, probs2,
-                    terminal2, m2,
-                )  # fmt: skip
+    message, out = (codes, probs, terminal), (codes2, probs2, terminal2)
+    for i in range(lay.n_robots):
+        actions[i], m2 = compose_robot_plus(
+            lay, disc, disc_index, p, i, a, start, message, m, out, rows, safe, verts, scratch
+        )
         for j in range(m2):
             codes[j], probs[j], terminal[j] = codes2[j], probs2[j], terminal2[j]
         m = m2

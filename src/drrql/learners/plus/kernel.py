@@ -384,9 +384,110 @@ def directed_action(a, i, row, allowed, p, lay, rng) -> int:
 # --------------------------------------------------------------------------- training
 
 
+# One robot's steps of a local move, in the order the loop below (and a robot process of
+# drrql.distributed) performs them; each touches only robot i's part of ``a``. Compiled without
+# reference counting, as the loop (see :func:`train_episodes`).
+
+
+@njit(cache=True, _nrt=False)
+def enter_node(a, i, verts, code, turn, p, lay, disc_index, scratch) -> int:
+    """Robot i's row of the node a real move reached (a new row: the entries that lead into it)."""
+    before = a.size[i]
+    row = node_row(a, i, verts, code, turn, lay, disc_index, scratch, True)
+    if a.size[i] > before:
+        infer_into(a, i, row, p, lay, disc_index)
+    return row
+
+
+@njit(cache=True, _nrt=False)
+def see_node(a, i, verts, code, turn, p, lay, disc_index, scratch) -> int:
+    """Robot i at the node of the coming move: its row, and its view of the mover's safe set."""
+    row = enter_node(a, i, verts, code, turn, p, lay, disc_index, scratch)
+    see_safe(a, i, row, verts, p, lay, disc_index)
+    return row
+
+
+@njit(cache=True, _nrt=False)
+def mover_acts(a, i, row, p, lay, temperature, rng, touched, t):
+    """Robot i's turn at its row: its sweeps, its choice and the slip; returns (commanded,
+    executed). ``touched[t]`` gets the row on its first visit this episode (DIRECTED)."""
+    allowed = a.safe[i, row]
+    plan(a, i, p, rng, lay)  # between its turns: just before acting
+    refresh_row(a, i, row, p, slip_estimate(a, i), lay)
+    if p.exploration == DIRECTED:
+        # back at a node in the same episode: what it did here before brought it back, so it
+        # does something else (while anything else is safe) — no loop outlives an episode
+        fresh = allowed & ~a.taken[i, row]
+        commanded = directed_action(a, i, row, fresh if fresh else allowed, p, lay, rng)
+        if a.taken[i, row] == 0:
+            touched[t] = row
+        a.taken[i, row] |= 1 << commanded
+    else:
+        commanded = select_refcounted(
+            a.q[i, row], allowed, p.exploration, temperature, rng, p.lowest_ties
+        )
+    return commanded, slip_refcounted(commanded, lay, rng)
+
+
+@njit(cache=True, _nrt=False)
+def learn_move(a, i, mover, row, commanded, verts, new, bits, p, lay, disc_index) -> int:
+    """Robot i reads the executed action off the move from ``verts`` to ``new`` and feeds its
+    vetoes: its own and its slip counts when it moved (``commanded`` is then its command), else
+    its model of the mover's. Returns the executed action."""
+    executed = executed_of(verts, new, mover)
+    if i == mover:
+        a.own_exec[i, commanded, executed] += 1
+        a.slips[i, 0] += 1
+        if executed != commanded:
+            a.slips[i, 1] += 1
+            a.veto_noisy[i] = True
+        if p.vetoes:
+            blamed = executed if p.veto_executed else commanded
+            record(
+                a.veto_fails, a.veto_tries, a.veto_base, i, verts, a.flags[i, row], lay,
+                disc_index, blamed, bits,
+            )  # fmt: skip
+    elif p.vetoes:
+        record(
+            a.team_fails[i], a.team_tries[i], a.veto_base, mover, verts, a.flags[i, row], lay,
+            disc_index, executed, bits,
+        )  # fmt: skip
+    return executed
+
+
+@njit(cache=True, _nrt=False)
+def see_move(
+    a, i, row, executed, new, next_code, mover, outcome, reward, p, lay, disc_index, scratch
+):
+    """Robot i's model learns the move: the entry it revealed, and the goal cell on the first
+    goal reward (optimistic values start there)."""
+    nxt_row = TERMINAL
+    if outcome == OK:
+        turn = (mover + 1) % lay.n_robots
+        nxt_row = enter_node(a, i, new, next_code, turn, p, lay, disc_index, scratch)
+    observe_move(a, i, row, executed, nxt_row, reward, p, lay)
+    if outcome == GOAL and a.goal_cell[i] < 0:  # the goal, seen for the first time
+        tip = new.shape[0] - 1
+        a.goal_cell[i] = (new[tip, 0] + lay.half_width) * (2 * lay.half_height + 1) + (
+            new[tip, 1] + lay.half_height
+        )
+        optimistic_start(a, i, p, lay)
+
+
+@njit(cache=True, _nrt=False)
+def forget_visits(a, i, touched):
+    """The episode is over: robot i forgets which actions it took where (``touched``)."""
+    n = a.size.shape[0]
+    for t in range(i, touched.shape[0], n):
+        if touched[t] >= 0:
+            a.taken[i, touched[t]] = 0
+            touched[t] = -1
+
+
 @njit(cache=True, _nrt=False)
 def train_episode(lay, disc_index, start, p, episode, rng, a, buffers):
-    """One training episode of drrql-plus (see the module docstring)."""
+    """One training episode of drrql-plus (see the module docstring): every robot's steps in
+    turn, the environment's move and its record (tip cells, counters)."""
     verts, new, scratch, touched, rows = buffers
     n = lay.n_robots
     temperature = schedule(p.temp0, p.temp_min, episode, p.n_episodes)
@@ -397,70 +498,32 @@ def train_episode(lay, disc_index, start, p, episode, rng, a, buffers):
         see_tip(a, i, verts, lay, p)
     for t in range(lay.max_cycles * n):
         mover = t % n
-        for i in range(n):  # every robot finds the node in its own table
-            before = a.size[i]
-            rows[i] = node_row(a, i, verts, code, mover, lay, disc_index, scratch, True)
-            if a.size[i] > before:
-                infer_into(a, i, rows[i], p, lay, disc_index)
-            see_safe(a, i, rows[i], verts, p, lay, disc_index)
-        row = rows[mover]
-        allowed = a.safe[mover, row]
-        plan(a, mover, p, rng, lay)  # between its turns: just before acting
-        refresh_row(a, mover, row, p, slip_estimate(a, mover), lay)
-        if p.exploration == DIRECTED:
-            # back at a node in the same episode: what it did here before brought it back, so it
-            # does something else (while anything else is safe) — no loop outlives an episode
-            fresh = allowed & ~a.taken[mover, row]
-            commanded = directed_action(a, mover, row, fresh if fresh else allowed, p, lay, rng)
-            if a.taken[mover, row] == 0:
-                touched[t] = row
-            a.taken[mover, row] |= 1 << commanded
-        else:
-            commanded = select_refcounted(
-                a.q[mover, row], allowed, p.exploration, temperature, rng, p.lowest_ties
-            )
-        action = slip_refcounted(commanded, lay, rng)
+        for i in range(n):
+            rows[i] = see_node(a, i, verts, code, mover, p, lay, disc_index, scratch)
+        commanded, action = mover_acts(a, mover, rows[mover], p, lay, temperature, rng, touched, t)
         outcome, bits = valid_local_move_into(verts, mover, action, lay, new)
         reward = reward_of(outcome, bits, lay)
         a.counters[LOCAL_MOVES] += 1
-        executed = executed_of(verts, new, mover)
-        a.own_exec[mover, commanded, executed] += 1
-        a.slips[mover, 0] += 1
-        if executed != commanded:
-            a.slips[mover, 1] += 1
-            a.veto_noisy[mover] = True
-        if p.vetoes:
-            blamed = executed if p.veto_executed else commanded
-            record(
-                a.veto_fails, a.veto_tries, a.veto_base, mover, verts, a.flags[mover, row], lay,
-                disc_index, blamed, bits,
-            )  # fmt: skip
-            for i in range(n):  # every robot's model of the mover's vetoes
-                if i != mover:
-                    record(
-                        a.team_fails[i], a.team_tries[i], a.veto_base, mover, verts,
-                        a.flags[i, rows[i]], lay, disc_index, executed, bits,
-                    )  # fmt: skip
         next_code = UTS_CODE if bits else encode_state(new, lay, disc_index)
-        goal_cell = -1
-        if outcome == GOAL:
-            tip = new.shape[0] - 1
-            goal_cell = (new[tip, 0] + lay.half_width) * (2 * lay.half_height + 1) + (
-                new[tip, 1] + lay.half_height
-            )
         for i in range(n):  # every robot sees the move
-            nxt_row = TERMINAL
-            if outcome == OK:
-                before = a.size[i]
-                nxt_row = node_row(
-                    a, i, new, next_code, (mover + 1) % n, lay, disc_index, scratch, True
-                )
-                if a.size[i] > before:
-                    infer_into(a, i, nxt_row, p, lay, disc_index)
-            observe_move(a, i, rows[i], executed, nxt_row, reward, p, lay)
-            if goal_cell >= 0 and a.goal_cell[i] < 0:  # the goal, seen for the first time
-                a.goal_cell[i] = goal_cell
-                optimistic_start(a, i, p, lay)
+            executed = learn_move(
+                a, i, mover, rows[i], commanded, verts, new, bits, p, lay, disc_index
+            )
+            see_move(
+                a,
+                i,
+                rows[i],
+                executed,
+                new,
+                next_code,
+                mover,
+                outcome,
+                reward,
+                p,
+                lay,
+                disc_index,
+                scratch,
+            )
         if outcome != OK:
             if outcome == GOAL:
                 a.counters[TRAIN_GOALS] += 1
@@ -473,10 +536,8 @@ def train_episode(lay, disc_index, start, p, episode, rng, a, buffers):
         mark_tip(verts, lay, a.tip_seen, a.counters)
         for i in range(n):
             see_tip(a, i, verts, lay, p)
-    for t in range(lay.max_cycles * n):  # forget this episode's visits
-        if touched[t] >= 0:
-            a.taken[t % n, touched[t]] = 0
-            touched[t] = -1
+    for i in range(n):
+        forget_visits(a, i, touched)
 
 
 def new_buffers(start: np.ndarray, max_cycles: int) -> tuple[np.ndarray, ...]:

@@ -163,8 +163,14 @@ class PlusLearner(TrainingRecord):
             grown[:, : old.shape[1]] = old
             setattr(self, name, grown)
 
+    def reserve(self, headroom: int, episode: int) -> None:
+        """Make room for ``headroom`` more rows per robot (and their edges) before ``episode``;
+        a growth (each doubles) that would pass ``memory_budget_gb`` is refused."""
+        self._check_memory(headroom, episode)
+        self.table.reserve(headroom)
+        self._reserve_edges(EDGES_PER_MOVE * headroom)
+
     def _check_memory(self, headroom: int, episode: int) -> None:
-        """Refuse a growth of the tables (each doubles) that would pass ``memory_budget_gb``."""
         rows = int(self.table.size.max()) + headroom > self.table.row_capacity
         edges = int(self.edge_count.max()) + EDGES_PER_MOVE * headroom > self.edge_row.shape[1]
         budget = self.cfg.memory_budget_gb * 2**30
@@ -182,9 +188,7 @@ class PlusLearner(TrainingRecord):
         episode = first_episode
         buffers = new_buffers(task.start_vertices, task.max_cycles)
         while episode < last_episode:
-            self._check_memory(headroom, episode)
-            self.table.reserve(headroom)
-            self._reserve_edges(EDGES_PER_MOVE * headroom)
+            self.reserve(headroom, episode)
             episode = train_episodes(
                 task.layout, task.disc_index, task.start_vertices, self.params, episode,
                 last_episode, rng, self.arrays(), buffers,
