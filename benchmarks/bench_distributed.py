@@ -13,7 +13,9 @@ against the inline run. Recorded per case:
 - bytes per training episode;
 - ``throughput`` (N = 4, drrql-msav, ``--throughput-episodes`` episodes): local moves per
   second inline (the best of three runs) and with processes (and ``--ray``: Ray actors),
-  training time only, after start-up; the slowdown and the time per message sent.
+  training time only, after start-up; the slowdown and the time per message sent;
+- ``throughput_drrql_plus``: the same for drrql-plus (``--plus-episodes`` episodes), whose
+  robots also sweep their own models on their turns.
 
 A ping-pong between two
 endpoints measures the transport's one-way latency, which bounds a local move from below: a
@@ -94,9 +96,9 @@ def case(learner: str, n: int, episodes: int, cycles: int, agents: str) -> dict[
     return out
 
 
-def throughput(episodes: int, cycles: int, backends: list[str]) -> dict[str, Any]:
-    """Local moves per second of N = 4 drrql-msav: inline (best of 3) and each backend."""
-    config = line_config("drrql-msav", 4, episodes, cycles)
+def throughput(learner: str, episodes: int, cycles: int, backends: list[str]) -> dict[str, Any]:
+    """Local moves per second of N = 4 ``learner``: inline (best of 3) and each backend."""
+    config = line_config(learner, 4, episodes, cycles)
     runs = [train(config, 0) for _ in range(3)]
     inline = min(r.train_seconds for r in runs)
     moves = runs[0].local_moves
@@ -107,7 +109,7 @@ def throughput(episodes: int, cycles: int, backends: list[str]) -> dict[str, Any
         "inline_local_moves_per_s": round(moves / inline, 1),
     }
     for agents in backends:
-        one = case("drrql-msav", 4, episodes, cycles, agents)
+        one = case(learner, 4, episodes, cycles, agents)
         seconds = one["train_seconds"]
         out[agents] = {
             "identical_to_inline": one["identical_to_inline"],
@@ -159,6 +161,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=60)
     ap.add_argument("--cycles", type=int, default=100)
     ap.add_argument("--throughput-episodes", type=int, default=400)
+    ap.add_argument("--plus-episodes", type=int, default=100)
     ap.add_argument("--ray", action="store_true", help="measure Ray actors' throughput too")
     ap.add_argument("--out", help="write the JSON here (default: print it)")
     args = ap.parse_args()
@@ -169,13 +172,15 @@ def main() -> None:
             print(json.dumps(cases[-1]), flush=True)
     backends = ["processes", "ray"] if args.ray else ["processes"]
     try:
-        speed = throughput(args.throughput_episodes, args.cycles, backends)
+        speed = throughput("drrql-msav", args.throughput_episodes, args.cycles, backends)
+        # drrql-plus: its robots also sweep their models on their own turns
+        plus = throughput("drrql-plus", args.plus_episodes, args.cycles, backends)
     finally:
         if args.ray:
             import ray
 
             ray.shutdown()
-    print(json.dumps(speed), flush=True)
+    print(json.dumps(speed), json.dumps(plus), flush=True)
     report = {
         "machine": f"{platform.system()} {platform.machine()} ({os.cpu_count()} cores)",
         "python": platform.python_version(),
@@ -183,6 +188,7 @@ def main() -> None:
         "max_cycles": args.cycles,
         "transport": ping_pong(),
         "throughput": speed,
+        "throughput_drrql_plus": plus,
         "cases": cases,
     }
     text = json.dumps(report, indent=2) + "\n"
