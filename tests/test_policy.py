@@ -40,8 +40,12 @@ def msav(tmp_path_factory):
 
 
 @pytest.mark.parametrize(
-    "learner", ["drrql-msav", "drrql", "centralized", "team-ql", "distributed-ql", "hysteretic-ql"]
-)
+    "learner",
+    [
+        "drrql-msav", "drrql", "centralized", "drrql-plus", "team-ql", "distributed-ql",
+        "hysteretic-ql",
+    ],
+)  # fmt: skip
 def test_a_rollout_repeats_the_runs_last_greedy_evaluation(tmp_path_factory, learner):
     run = trained(tmp_path_factory, learner)
     policy = drrql.load_policy(run)

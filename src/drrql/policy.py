@@ -15,11 +15,14 @@ The D-RR-QL family (``drrql-msav``, ``drrql``, ``drrql-comm``, ``centralized``) 
 round-robin game, :func:`drrql.envs.hose_v0.env`: ``act`` is the compiled kernel's own greedy
 choice (``learners.round_robin.kernel.greedy_action``: the largest Q_i over the actions that no
 veto module forbids, ties to the lowest index), so a rollout on a deterministic task repeats the
-run's ``round_robin`` evaluation move for move. The joint-action baselines ``team-ql``,
-``distributed-ql`` and ``hysteretic-ql`` play the joint game, :func:`~drrql.envs.hose_v0.parallel_env`,
-with their evaluation's greedy joint action (``act`` gives the agent's part of it).
-``coordinated-rl`` (variable elimination), ``drrql-plus`` (its acting rule remembers the
-episode) and GEDS runs are refused by name.
+run's ``round_robin`` evaluation move for move. ``drrql-plus`` plays it with its own greedy
+choice (``learners.plus.greedy.greedy_plus``: the largest Q^e over its safe actions, ties to the
+lowest; at a node without a row, the moves its vetoes prove safe valued by where they lead). Its
+exploring rule remembers the episode; its greedy policy does not. The joint-action baselines
+``team-ql``, ``distributed-ql`` and ``hysteretic-ql`` play the joint game,
+:func:`~drrql.envs.hose_v0.parallel_env`, with their evaluation's greedy joint action (``act``
+gives the agent's part of it). ``coordinated-rl`` (variable elimination) and GEDS runs are
+refused by name.
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ from .constants import N_ACTIONS
 from .task import HoseTask
 
 #: The learners :func:`load_policy` plays, by the game they play.
-ROUND_ROBIN_LEARNERS = ("drrql-msav", "drrql", "drrql-comm", "centralized")
+ROUND_ROBIN_LEARNERS = ("drrql-msav", "drrql", "drrql-comm", "centralized", "drrql-plus")
 JOINT_LEARNERS = ("team-ql", "distributed-ql", "hysteretic-ql")
 
 
@@ -129,6 +132,16 @@ class Policy:
 
         task, a = self.task, self.learner.arrays()
         code = rules.encode_state(verts, task.layout, task.disc_index)
+        if self.learner_name == "drrql-plus":
+            from .learners.plus.greedy import greedy_plus
+
+            values = np.zeros(N_ACTIONS)
+            return int(
+                greedy_plus(
+                    a, self.learner.params, verts, code, robot, task.layout, task.disc_index,
+                    self._scratch, values, self._rng,
+                )
+            )  # fmt: skip
         return int(
             greedy_action(
                 a.keys, a.rowmap, a.q, a.flags, a.veto_fails, a.veto_tries, a.veto_base,
