@@ -370,7 +370,10 @@ def test_imagined_rows_come_after_goal_and_slip_and_agree_with_the_rules():
     agent = _trained(small(0.1))
     assert (agent.goal_cell >= 0).all() and agent.veto_noisy.all()
     assert imagined_rows(agent) > 0
-    _known_entries_agree_with_the_rules(agent, small(0.1))
+    _known_entries_agree_with_the_rules(agent, small(0.1))  # imagine_depth 2: leaves included
+    shallow = _trained(small(0.1), imagine_depth=1)
+    assert 0 < imagined_rows(shallow) < imagined_rows(agent)
+    _known_entries_agree_with_the_rules(shallow, small(0.1))
     assert imagined_rows(_trained(small(0.1), imagine=False)) == 0
     quiet = _trained(small(0.0))
     assert (quiet.goal_cell >= 0).all() and imagined_rows(quiet) == 0

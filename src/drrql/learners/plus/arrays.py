@@ -34,6 +34,7 @@ class PlusParams(NamedTuple):
     plan_gamma: float  # γ_p per local move
     fear_slips: bool  # after the goal, Q^x's slip term: an unproven unseen move is a violation
     imagine: bool  # create the rows that a proven-safe move of a real node leads to
+    imagine_depth: int  # … and (2) one proven move further from those
     plan: int
     budget: int  # nodes swept, or entries replayed, between two turns of a robot
     threshold: float  # smallest priority that is queued
@@ -101,10 +102,14 @@ class PlusArrays(NamedTuple):
 
 
 @njit(cache=True)
-def row_headroom(max_cycles: int, n_robots: int, imagine: bool) -> int:
+def row_headroom(max_cycles: int, n_robots: int, imagine: bool, depth: int) -> int:
     """The most rows one training episode adds to a robot's table: one per local move, and with
-    ``imagine`` up to one per action of each node it sees."""
-    return (max_cycles * n_robots + 2) * (1 + N_ACTIONS if imagine else 1)
+    ``imagine`` up to one per action of each node it sees (``depth`` 2: and per action of each
+    of those)."""
+    per_move = 1
+    if imagine:
+        per_move += N_ACTIONS if depth < 2 else N_ACTIONS + N_ACTIONS**2
+    return (max_cycles * n_robots + 2) * per_move
 
 
 # --------------------------------------------------------------------------- the priority queue

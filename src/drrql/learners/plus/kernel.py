@@ -260,7 +260,7 @@ def imagining(a, i) -> bool:
 
 
 @njit(cache=True)
-def imagine_row(a, i, code, turn, p, lay, disc_index):
+def imagine_leaf(a, i, code, turn, p, lay, disc_index):
     """Create robot i's row of a node no real move reached (``imagine``): its flags and safe set
     from the decoded state, its entries the modules prove, backed up. It imagines no further."""
     verts, scratch = a.scratch[0], a.scratch[1]
@@ -270,6 +270,24 @@ def imagine_row(a, i, code, turn, p, lay, disc_index):
     for b in range(N_ACTIONS):
         infer_entry(a, i, row, b, lay, disc_index)
     refresh_row(a, i, row, p, slip_estimate(a, i), lay)
+    return row
+
+
+@njit(cache=True)
+def imagine_row(a, i, code, turn, p, lay, disc_index):
+    """:func:`imagine_leaf`; with ``imagine_depth`` 2, also the rows one proven move further
+    (leaves: they imagine no further)."""
+    row = imagine_leaf(a, i, code, turn, p, lay, disc_index)
+    if p.imagine_depth < 2:
+        return
+    filled = False
+    for b in range(N_ACTIONS):
+        if infer_entry(a, i, row, b, lay, disc_index) == NO_ROW:
+            nxt = displaced_code(a, a.code[i, row], a.turn[i, row], b)
+            imagine_leaf(a, i, nxt, (a.turn[i, row] + 1) % lay.n_robots, p, lay, disc_index)
+            filled |= infer_entry(a, i, row, b, lay, disc_index) == FILLED
+    if filled:
+        refresh_row(a, i, row, p, slip_estimate(a, i), lay)
 
 
 @njit(cache=True)
@@ -559,7 +577,7 @@ def train_episodes(lay, disc_index, start, p, first_episode, last_episode, rng, 
     read of a field of ``a``, a tuple of 38 arrays, would otherwise cost two atomic operations —
     most of a move's time (measured on 300 episodes at slip 0.1: 324 → 44 µs per move).
     """
-    headroom = row_headroom(lay.max_cycles, lay.n_robots, p.imagine)
+    headroom = row_headroom(lay.max_cycles, lay.n_robots, p.imagine, p.imagine_depth)
     edge_headroom = EDGES_PER_MOVE * headroom
     row_capacity = min(a.q.shape[1], a.keys.shape[1] // 2)
     edge_capacity = a.edge_row.shape[1]

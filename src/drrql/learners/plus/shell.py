@@ -57,6 +57,7 @@ def make_plus_params(task: Any, cfg: Any) -> PlusParams:
         plan_gamma=cfg.plan_gamma,
         fear_slips=cfg.fear_slips,
         imagine=cfg.imagine,
+        imagine_depth=cfg.imagine_depth,
         plan=PLAN_CODES[cfg.plan],
         budget=cfg.plan_budget,
         threshold=cfg.plan_threshold,
@@ -184,7 +185,9 @@ class PlusLearner(TrainingRecord):
     def train(self, first_episode: int, last_episode: int, rng: np.random.Generator) -> None:
         """Run training episodes first_episode … last_episode − 1 in the kernel."""
         task = self.task
-        headroom = row_headroom(task.max_cycles, task.n_robots, self.params.imagine)
+        headroom = row_headroom(
+            task.max_cycles, task.n_robots, self.params.imagine, self.params.imagine_depth
+        )
         episode = first_episode
         buffers = new_buffers(task.start_vertices, task.max_cycles)
         while episode < last_episode:
