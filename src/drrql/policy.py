@@ -106,6 +106,7 @@ class Policy:
         self.agents = [f"robot_{k}" for k in range(1, self.task.n_robots + 1)]
         self._rng = np.random.default_rng(0)  # ties are broken to the lowest: never drawn from
         self._scratch = np.empty((self.task.n_robots + 1, 2), dtype=np.int64)
+        self._values = np.zeros(N_ACTIONS)  # drrql-plus's greedy values at a node
 
     def __repr__(self) -> str:
         return f"Policy({self.learner_name}, seed {self.manifest.get('seed')}, {self.run_dir})"
@@ -135,11 +136,10 @@ class Policy:
         if self.learner_name == "drrql-plus":
             from .learners.plus.greedy import greedy_plus
 
-            values = np.zeros(N_ACTIONS)
             return int(
                 greedy_plus(
                     a, self.learner.params, verts, code, robot, task.layout, task.disc_index,
-                    self._scratch, values, self._rng,
+                    self._scratch, self._values, self._rng,
                 )
             )  # fmt: skip
         return int(

@@ -61,6 +61,10 @@ def own_arrays(arrays: dict[str, np.ndarray], index: int) -> dict[str, np.ndarra
 class Robot:
     """The state and event handlers of one robot process."""
 
+    #: Whether the environment's training broadcast must also carry the mover's cell after the
+    #: move (a learner that reads the executed action off it; D-RR-QL does not).
+    OBSERVES_MOVER_CELL = False
+
     def __init__(self, spec: dict[str, Any]) -> None:
         from ..learners import registry
 

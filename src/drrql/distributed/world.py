@@ -62,9 +62,9 @@ class World:
         self.running = True
         self.moves: list[list[int]] = []  # an evaluation episode's executed actions
         #: whether the robots read the executed action off the broadcast (drrql-plus)
-        self.mover_cell = getattr(self.robot_class(), "OBSERVES_MOVER_CELL", False)
+        self.mover_cell = self.robot_class().OBSERVES_MOVER_CELL
 
-    def robot_class(self) -> type:
+    def robot_class(self) -> type[Any]:
         from ..learners import registry
 
         return registry.get(self.config.learner.learner).robot_class()

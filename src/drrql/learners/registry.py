@@ -71,14 +71,14 @@ class LearnerSpec:
         """The learner class (imported now)."""
         return _import(self.target)
 
-    def robot_class(self) -> type:
+    def robot_class(self) -> type[Any]:
         """The class of this learner's robot process (imported now; see ``robot``)."""
         if not self.robot:
             raise ConfigError("agents", f"learner {self.name!r} has no per-robot split")
         return _import(self.robot)
 
 
-def _import(target: str) -> type:
+def _import(target: str) -> type[Any]:
     module, _, name = target.partition(":")
     return getattr(importlib.import_module(module), name)
 
