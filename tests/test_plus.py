@@ -300,10 +300,24 @@ def _trained(task, **fields) -> PlusLearner:
     return agent
 
 
+def _robot1_values_up(agent):
+    """Robot 1 has moved up at the start (to a node of its own) and backed up a route to the
+    goal through it: Q(start, up) = γ_p · R_goal."""
+    task, a, lay = agent.task, agent.arrays(), agent.task.layout
+    verts = task.vertices(task.start)
+    scratch = np.empty_like(verts)
+    row = plus_kernel.node_row(a, 0, verts, task.encode(task.start), 0, lay, task.disc_index, scratch, True)  # fmt: skip
+    plus_kernel.see_safe(a, 0, row, verts, agent.params, lay, task.disc_index)
+    up = task.local_move(task.start, 0, UP).positions
+    a.nxt[0, row, UP] = plus_kernel.node_row(a, 0, task.vertices(up), task.encode(up), 1, lay, task.disc_index, scratch, True)  # fmt: skip
+    a.q[0, row, UP] = 0.99 * 10.0
+
+
 def _composed_at_start(task, setup, **fields):
     """The composed joint action at the start of ``task`` for a learner whose every pair was
-    seen (every move proven safe) except a flagged direction, which always failed, and whose tip
-    saw the goal reward on cell (1, 0); ``setup(arrays)`` changes more before composing."""
+    seen (every move proven safe) except a flagged direction, which always failed, whose robot 1
+    values moving up (:func:`_robot1_values_up`) and whose tip saw the goal reward on cell
+    (1, 0); ``setup(arrays)`` changes more before composing."""
     from drrql.learners.plus.greedy import composed_actions_plus
     from drrql.learners.round_robin.compose import message_buffers
     from drrql.vetoes import COLLISION_MODULE
@@ -317,6 +331,7 @@ def _composed_at_start(task, setup, **fields):
             if flags >> d & 1:
                 a.veto_fails[:, base + flags, d] = 1
     a.goal_cell[1] = (1 + task.half_width) * (2 * task.half_height + 1) + task.half_height
+    _robot1_values_up(agent)
     setup(a)
     actions = np.empty(task.n_robots, dtype=np.int64)
     composed_actions_plus(
@@ -341,6 +356,18 @@ def test_composed_robot_waits_for_a_cell_being_vacated():
     assert chosen[False] == [UP, LEFT]
     assert VACATE.move(VACATE.start, chosen[False]).outcome == "hose_crossing"
     assert chosen[True] == [UP, NONE]
+
+
+def test_composed_robot_without_a_known_route_waits():
+    """Ties go to the lowest action only among moves with a route to the goal: when robot 1's up
+    is worth no more than none (0, nothing backed up), it waits, and so does the tip, whose
+    goal cell is then out of its reach (a stateless joint policy moving blindly on ties was
+    measured to cycle until the cap)."""
+
+    def no_route(a):
+        a.q[0] = 0.0
+
+    assert _composed_at_start(VACATE, no_route, simultaneous_safe=False) == [NONE, NONE]
 
 
 def test_composed_under_noise_keeps_a_move_one_unlikely_slip_would_break():

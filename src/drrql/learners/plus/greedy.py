@@ -174,7 +174,9 @@ def compose_robot_plus(
     Under noise the predicted states are many: robot i chooses among the actions safe in the
     likeliest one, by the expected value over all of them, an action its vetoes forbid in a
     state counting the violation reward there (demanding it be safe in every state a slip
-    might have led to leaves only ``none``). With ``simultaneous_safe``, robot i waits
+    might have led to leaves only ``none``). Ties go to the lowest action, except that robot i
+    waits when ``none`` ties at a value ≤ 0: no route to the goal is known through any of the
+    tied moves, and a blind joint step can start a cycle. With ``simultaneous_safe``, robot i waits
     (``none``) when its composed action fails its collision module in ``start``: the robots
     move at once, so the ones composed before it may not have left their cells yet."""
     codes, probs, terminal = message
@@ -213,6 +215,8 @@ def compose_robot_plus(
         for b in range(N_ACTIONS):
             if allowed >> b & 1 and values[b] > top:
                 top, best = values[b], b
+        if top <= 0.0 and allowed >> NONE & 1 and values[NONE] == top:
+            best = NONE  # no route to the goal known: a blind move is not worth a joint step
     if p.vetoes and p.simultaneous_safe:  # wait while the move is unsafe at the start
         key = a.veto_base[COLLISION_MODULE] + obstacle_flags(start, i, lay, scratch, True)
         start_safe = key_allowed(
