@@ -325,6 +325,34 @@ def test_asking_to_stop_changes_no_result():
     assert outputs(a) == outputs(b)
 
 
+def test_checkpoint_seconds_skips_the_points_too_close_to_the_last_save(tmp_path, monkeypatch):
+    """Every 100th episode is a save point; with ``checkpoint_seconds`` one an hour, none of a
+    run this short is saved (an interruption still is), and the results are the same."""
+    saved: list[int] = []
+    real_save = protocol.save_checkpoint
+
+    def counting(path, result, learner, episode, rng, eval_rng):
+        saved.append(episode)
+        real_save(path, result, learner, episode, rng, eval_rng)
+
+    monkeypatch.setattr(protocol, "save_checkpoint", counting)
+    config = tiny_config()
+    every = protocol.train(config, 0, progress=False, checkpoint=tmp_path / "a.npz", checkpoint_every=100)  # fmt: skip
+    assert len(saved) >= 3
+    saved.clear()
+    hourly = protocol.train(
+        config, 0, progress=False, checkpoint=tmp_path / "b.npz", checkpoint_every=100,
+        checkpoint_seconds=3600.0,
+    )  # fmt: skip
+    assert saved == [] and outputs(hourly) == outputs(every)
+    with pytest.raises(TrainingStoppedError):
+        protocol.train(
+            config, 0, progress=False, checkpoint=tmp_path / "c.npz", checkpoint_every=100,
+            checkpoint_seconds=3600.0, should_stop=stop_after(4),
+        )  # fmt: skip
+    assert len(saved) == 1
+
+
 def test_a_resumed_runs_manifest_equals_an_uninterrupted_ones(tmp_path):
     """table_bytes counts the saved arrays (no spare capacity); allocated_bytes is timing-like."""
     config = tiny_config()

@@ -129,6 +129,7 @@ def train(
     on_evaluation: Callable[[RunResult], None] | None = None,
     checkpoint: str | Path | None = None,
     checkpoint_every: int = 0,
+    checkpoint_seconds: float = 0.0,
     should_stop: Callable[[], bool] | None = None,
     on_event: Callable[[str], None] | None = None,
     learner_factory: Callable[[RunConfig], Learner] | None = None,
@@ -138,7 +139,11 @@ def train(
     With ``checkpoint`` (a file path) and ``checkpoint_every`` = K > 0, the learner's arrays, both
     random streams and the metrics so far are saved atomically every K episodes (the one before
     is kept as ``<name>.prev.npz``); a later call with the same arguments resumes from that file
-    and gives results identical to an uninterrupted run (timings aside). A checkpoint that cannot
+    and gives results identical to an uninterrupted run (timings aside). With
+    ``checkpoint_seconds`` > 0, such a point is skipped while less than that many seconds have
+    passed since the last save (or the call's start): writing a large learner's arrays can cost
+    more than training between points, and a save is worth it only when it spares that much
+    work on a resume. A checkpoint that cannot
     be used (unreadable, corrupted, of another version, config or seed) is reported through
     ``on_event`` (default: stderr) with its path, moved aside to ``<name>.bad-<k>.npz``, and the
     run resumes from the previous checkpoint, else from scratch.
@@ -182,6 +187,7 @@ def train(
                 report(f"{candidate}: resumed from the previous checkpoint (episode {done})")
             break
     saved_at = done
+    saved_time = time.perf_counter()
     bar = _progress_bar(cfg.episodes, f"{cfg.learner} seed {seed}", progress)
     try:
         if bar is not None:
@@ -231,9 +237,10 @@ def train(
                 result.eval_seconds += time.perf_counter() - t0
                 if bar is not None:
                     bar.set_postfix(tip_cells=learner.tip_cells, states=learner.visited_states())
-            if is_save and checkpoint is not None:
+            due = time.perf_counter() - saved_time >= checkpoint_seconds
+            if is_save and checkpoint is not None and due:
                 save_checkpoint(checkpoint, result, learner, stop, rng, eval_rng)
-                saved_at = stop
+                saved_at, saved_time = stop, time.perf_counter()
             if is_point and on_evaluation is not None:
                 on_evaluation(result)
     finally:
@@ -289,8 +296,13 @@ def remove_checkpoint(path: str | Path) -> None:
 
 
 def _array_digest(array: np.ndarray) -> list[Any]:
+    """[dtype, shape, SHA-256 of the C-order bytes], hashed in place (no copy of the bytes)."""
     array = np.ascontiguousarray(array)
-    return [array.dtype.str, list(array.shape), hashlib.sha256(array.tobytes()).hexdigest()]
+    return [
+        array.dtype.str,
+        list(array.shape),
+        hashlib.sha256(array.reshape(-1).view(np.uint8)).hexdigest(),
+    ]
 
 
 def save_checkpoint(

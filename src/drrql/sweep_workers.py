@@ -24,8 +24,12 @@ from .errors import (
 )
 from .experiment_file import RunSpec
 
-#: Default checkpoint spacing: every max(5000, n_e / 20) episodes (at most ~20 saves per run).
+#: Default checkpoint spacing: every max(5000, n_e / 20) episodes (at most ~20 saves per run),
+#: and at most one save per DEFAULT_CHECKPOINT_SECONDS of the run's time.
 DEFAULT_CHECKPOINT_EVERY: int | None = None
+#: With the default spacing, a point closer than this to the last save is skipped: a run that
+#: trains in seconds (exp2's Team-QL) spent 26 of its 32 s writing 19 checkpoints of its tables.
+DEFAULT_CHECKPOINT_SECONDS = 60.0
 #: The file an interrupted sweep writes to ask every running run to stop.
 STOP_NAME = ".drrql-stop"
 
@@ -106,6 +110,7 @@ def run_one(
             on_evaluation=chain(live, board),
             checkpoint=checkpoint,
             checkpoint_every=checkpoint_spacing(checkpoint_every, spec.episodes),
+            checkpoint_seconds=DEFAULT_CHECKPOINT_SECONDS if checkpoint_every is None else 0.0,
             should_stop=stop,
             on_event=notes.append,
         )

@@ -48,7 +48,8 @@ def _add_sweep_options(p: Any) -> None:
         type=nonnegative_int,
         default=None,
         metavar="K",
-        help="save each run's state every K episodes (0: never; default max(5000, n_e/20))",
+        help="save each run's state every K episodes (0: never; default max(5000, n_e/20), "
+        "at most one save a minute)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar (one line per run)")
     p.add_argument(
