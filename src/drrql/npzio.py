@@ -33,6 +33,9 @@ def save_npz(path: str | Path, arrays: Mapping[str, np.ndarray]) -> None:
             array = np.asarray(arrays[name])
             info = zipfile.ZipInfo(f"{name}.npy", date_time=_STAMP)
             info.compress_type = zipfile.ZIP_DEFLATED
+            # open(info, "w") reads the level from the entry, not the archive (Python < 3.13
+            # names it _compresslevel), and would deflate at zlib's default 6: 2.4x slower
+            info._compresslevel = COMPRESS_LEVEL  # type: ignore[attr-defined]
             if array.nbytes > _STREAM_BYTES:
                 with zf.open(info, "w", force_zip64=True) as f:
                     np.lib.format.write_array(f, array, allow_pickle=False)

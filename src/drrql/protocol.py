@@ -301,7 +301,7 @@ def _array_digest(array: np.ndarray) -> list[Any]:
     return [
         array.dtype.str,
         list(array.shape),
-        hashlib.sha256(array.reshape(-1).view(np.uint8)).hexdigest(),
+        hashlib.sha256(array.reshape(-1).view(np.uint8).data).hexdigest(),
     ]
 
 
