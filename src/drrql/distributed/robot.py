@@ -25,6 +25,7 @@ import numpy as np
 from ..config import RunConfig
 from ..constants import OK
 from ..explore import schedule
+from ..learners.round_robin.compose import compose_robot
 from ..npzio import load_npz, save_npz
 from ..rules import decode_state_into
 from . import robot_kernel as rk
@@ -128,7 +129,7 @@ class Robot:
         message = (np.array([code]), np.ones(1), np.zeros(1, dtype=np.bool_))
         out = (np.empty(size, dtype=np.int64), np.empty(size), np.empty(size, dtype=np.bool_))
         rows = np.empty(1, dtype=np.int64)
-        rk.compose_step(self.lay, self.disc, di, p, i, arrays, message, 1, out, rows, new, verts)
+        compose_robot(self.lay, self.disc, di, p, i, arrays, message, 1, out, rows, new, verts)
         decode_state_into(code, lay, self.disc, verts)
 
     # ------------------------------------------------------------------ state
@@ -542,7 +543,7 @@ class Robot:
         """My part of Eq. 15 on the received ``message`` (its first ``m`` entries): (my action,
         the size of the message to send on, written into ``out``)."""
         rows = np.empty(max(m, 1), dtype=np.int64)
-        return rk.compose_step(
+        return compose_robot(
             self.lay, self.disc, self.disc_index, self.p, self.index, self.arrays, message, m,
             out, rows, np.empty_like(self.verts), self.scratch,
         )  # fmt: skip

@@ -9,13 +9,11 @@ Centralized C-RR-SG (one table for all robots) has no such split.
 
 from __future__ import annotations
 
-import numpy as np
 from numba import njit
 
-from ..constants import GOAL, N_ACTIONS, NONE, OK
+from ..constants import GOAL, OK
 from ..explore import is_greedy, max_allowed, select
 from ..learners.base import FIRST_TRAIN_GOAL, LOCAL_MOVES, TRAIN_GOALS, mark_tip
-from ..learners.round_robin.compose import add_entry, predict_counted
 from ..learners.round_robin.kernel import (
     COMMUNICATION_FREE,
     UTS_CODE,
@@ -27,16 +25,13 @@ from ..learners.round_robin.kernel import (
 )
 from ..rules import (
     copy_vertices,
-    decode_state_into,
     encode_state,
     joint_move_into,
     local_move_into,
-    obstacle_flags,
     reward_of,
     slip_action,
     valid_local_move_into,
 )
-from ..tables import find_row
 from ..vetoes import record
 
 
@@ -184,53 +179,6 @@ def greedy_choice(lay, disc_index, p, robot, verts, code, rng, arrays, scratch):
         arrays.veto_base, arrays.veto_noisy, p, verts, code, robot, lay, disc_index, scratch, rng,
     )  # fmt: skip
     return action, slip_action(action, lay, rng)
-
-
-@njit(cache=True)
-def compose_step(lay, disc, disc_index, p, robot, arrays, message, m, out, rows, verts, scratch):
-    """Robot's part of Eq. 15: its action maximizing Σ_j P̂(s_j) Q(s_j, a) over the received
-    message (``message`` = codes, probs, terminal; its first ``m`` entries), and the message it
-    sends on (into ``out``); returns (action, size of the new message)."""
-    codes, probs, terminal = message
-    codes2, probs2, terminal2 = out
-    allowed = (1 << N_ACTIONS) - 1
-    values = np.zeros(N_ACTIONS)
-    live = 0
-    for j in range(m):
-        rows[j] = -1
-        if terminal[j]:
-            continue
-        live += 1
-        decode_state_into(codes[j], lay, disc, verts)
-        row = find_row(arrays.keys, arrays.rowmap, robot, codes[j])
-        rows[j] = row
-        robot_flags = (
-            arrays.flags[robot, row] if row >= 0 else obstacle_flags(verts, robot, lay, scratch)
-        )
-        allowed &= safe_actions(
-            arrays.veto_fails, arrays.veto_tries, arrays.veto_base, arrays.veto_noisy, p, verts,
-            robot, robot_flags, lay, disc_index,
-        )  # fmt: skip
-        if row >= 0:
-            for a in range(N_ACTIONS):
-                values[a] += probs[j] * arrays.q[robot, row, a]
-    best = NONE
-    if live > 0:
-        top = -np.inf
-        for a in range(N_ACTIONS):
-            if allowed >> a & 1 and values[a] > top:
-                top = values[a]
-                best = a
-    m2 = 0
-    for j in range(m):
-        if terminal[j]:
-            m2 = add_entry(codes2, probs2, terminal2, m2, codes[j], probs[j], True)
-        else:
-            m2 = predict_counted(
-                arrays, p, robot, rows[j], best, codes[j], probs[j], False, codes2, probs2,
-                terminal2, m2,
-            )  # fmt: skip
-    return best, m2
 
 
 # --------------------------------------------------------------------------- the environment

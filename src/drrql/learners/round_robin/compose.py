@@ -76,65 +76,69 @@ def predict_counted(
 
 
 @njit(cache=True)
-def composed_actions(lay, disc, disc_index, p, code0, arrays, actions, buffers):
-    """Fill ``actions`` (N,) with the composed joint action at state ``code0`` (Eq. 15);
-    ``arrays``: the learner's arrays, whose counted one-move model (:func:`predict_counted`)
-    gives the predicted states. (The model is called by name, not passed in: numba's cache
-    cannot save a function taking a compiled function as an argument once its index holds two.)"""
-    codes, probs, terminal, codes2, probs2, terminal2, rows, verts, scratch = buffers
-    q, flags = arrays.q, arrays.flags
+def compose_robot(lay, disc, disc_index, p, i, arrays, message, m, out, rows, verts, scratch):
+    """Robot i's part of Eq. 15: its action maximizing Σ_j P̂(s_j) Q_i(s_j, a) over its safe
+    actions in every non-terminal entry of the received ``message`` (codes, probs, terminal; its
+    first ``m`` entries), and the message it sends on, predicted by its counted one-move model
+    (:func:`predict_counted`) into ``out``; returns (action, size of the new message)."""
+    codes, probs, terminal = message
+    codes2, probs2, terminal2 = out
     n = lay.n_robots
-    m = 1
-    codes[0] = code0
-    probs[0] = 1.0
-    terminal[0] = False
+    owner = owner_of(p.variant, i)
+    allowed = (1 << N_ACTIONS) - 1
     values = np.zeros(N_ACTIONS)
-    for i in range(n):
-        owner = owner_of(p.variant, i)
-        allowed = (1 << N_ACTIONS) - 1
-        values[:] = 0.0
-        live = 0
-        for j in range(m):
-            rows[j] = -1
-            if terminal[j]:
-                continue
-            live += 1
-            decode_state_into(codes[j], lay, disc, verts)
-            row = find_row(arrays.keys, arrays.rowmap, owner, key_of(p.variant, codes[j], i, n))
-            rows[j] = row
-            robot_flags = flags[owner, row] if row >= 0 else obstacle_flags(verts, i, lay, scratch)
-            allowed &= safe_actions(
-                arrays.veto_fails,
-                arrays.veto_tries,
-                arrays.veto_base,
-                arrays.veto_noisy,
-                p,
-                verts,
-                i,
-                robot_flags,
-                lay,
-                disc_index,
-            )
-            if row >= 0:
-                for a in range(N_ACTIONS):
-                    values[a] += probs[j] * q[owner, row, a]
-        best = NONE
-        if live > 0:
-            top = -np.inf
+    live = 0
+    for j in range(m):
+        rows[j] = -1
+        if terminal[j]:
+            continue
+        live += 1
+        decode_state_into(codes[j], lay, disc, verts)
+        row = find_row(arrays.keys, arrays.rowmap, owner, key_of(p.variant, codes[j], i, n))
+        rows[j] = row
+        robot_flags = (
+            arrays.flags[owner, row] if row >= 0 else obstacle_flags(verts, i, lay, scratch)
+        )
+        allowed &= safe_actions(
+            arrays.veto_fails, arrays.veto_tries, arrays.veto_base, arrays.veto_noisy, p, verts, i,
+            robot_flags, lay, disc_index,
+        )  # fmt: skip
+        if row >= 0:
             for a in range(N_ACTIONS):
-                if allowed >> a & 1 and values[a] > top:
-                    top = values[a]
-                    best = a
-        actions[i] = best
-        m2 = 0
-        for j in range(m):
-            if terminal[j]:
-                m2 = add_entry(codes2, probs2, terminal2, m2, codes[j], probs[j], True)
-            else:
-                m2 = predict_counted(
-                    arrays, p, owner, rows[j], best, codes[j], probs[j], False, codes2, probs2,
-                    terminal2, m2,
-                )  # fmt: skip
+                values[a] += probs[j] * arrays.q[owner, row, a]
+    best = NONE
+    if live > 0:
+        top = -np.inf
+        for a in range(N_ACTIONS):
+            if allowed >> a & 1 and values[a] > top:
+                top = values[a]
+                best = a
+    m2 = 0
+    for j in range(m):
+        if terminal[j]:
+            m2 = add_entry(codes2, probs2, terminal2, m2, codes[j], probs[j], True)
+        else:
+            m2 = predict_counted(
+                arrays, p, owner, rows[j], best, codes[j], probs[j], False, codes2, probs2,
+                terminal2, m2,
+            )  # fmt: skip
+    return best, m2
+
+
+@njit(cache=True)
+def composed_actions(lay, disc, disc_index, p, code0, arrays, actions, buffers):
+    """Fill ``actions`` (N,) with the composed joint action at state ``code0`` (Eq. 15):
+    :func:`compose_robot` for each robot in turn, each on the message of the one before.
+    (The model is called by name, not passed in: numba's cache cannot save a function taking a
+    compiled function as an argument once its index holds two.)"""
+    codes, probs, terminal, codes2, probs2, terminal2, rows, verts, scratch = buffers
+    codes[0], probs[0], terminal[0] = code0, 1.0, False
+    m = 1
+    message, out = (codes, probs, terminal), (codes2, probs2, terminal2)
+    for i in range(lay.n_robots):
+        actions[i], m2 = compose_robot(
+            lay, disc, disc_index, p, i, arrays, message, m, out, rows, verts, scratch
+        )
         for j in range(m2):
             codes[j], probs[j], terminal[j] = codes2[j], probs2[j], terminal2[j]
         m = m2
