@@ -51,6 +51,7 @@ from numba import njit, prange
 from . import rules
 from .constants import ACTION_NAMES, GOAL, N_ACTIONS, OK
 from .errors import MemoryBudgetError
+from .hashset import EMPTY, grown, slot_of
 from .results import peak_memory_mb
 from .search import joint_actions
 from .task import HoseTask
@@ -69,8 +70,6 @@ _UNSEEN = -1  # index value of a node not reached yet
 _GOAL = -1  # successor marker: the move reaches the goal (value 1)
 _FAIL = -2  # successor marker: the move violates a rule (value 0)
 _CUT = -3  # successor marker: a node first reached at depth H (value V_0 = 0)
-_EMPTY = np.int64(-1)  # hash-set key of a free slot
-_FIBONACCI = np.uint64(11400714819323198485)  # 2^64 / golden ratio
 
 
 @dataclass(frozen=True)
@@ -133,37 +132,12 @@ class LimitResult:
 
 
 @njit(cache=True, inline="always")
-def _slot_of(keys, key):
-    """The slot holding ``key``, or the free slot where it would go."""
-    mask = keys.shape[0] - 1
-    h = np.uint64(key) * _FIBONACCI
-    h ^= h >> np.uint64(32)
-    slot = np.int64(h & np.uint64(mask))
-    while keys[slot] != key and keys[slot] != _EMPTY:
-        slot = (slot + 1) & mask
-    return slot
-
-
-@njit(cache=True)
-def _grown(keys, vals):
-    """The table rehashed into twice as many slots."""
-    new_keys = np.full(2 * keys.shape[0], _EMPTY, dtype=np.int64)
-    new_vals = np.empty(2 * keys.shape[0], dtype=vals.dtype)
-    for s in range(keys.shape[0]):
-        if keys[s] != _EMPTY:
-            t = _slot_of(new_keys, keys[s])
-            new_keys[t] = keys[s]
-            new_vals[t] = vals[s]
-    return new_keys, new_vals
-
-
-@njit(cache=True, inline="always")
 def _index_of(dense, index, hkeys, hvals, key):
     """The index of node ``key``, or _UNSEEN."""
     if dense:
         return index[key]
-    slot = _slot_of(hkeys, key)
-    if hkeys[slot] == _EMPTY:
+    slot = slot_of(hkeys, key)
+    if hkeys[slot] == EMPTY:
         return _UNSEEN
     return hvals[slot]
 
@@ -227,7 +201,7 @@ def _reach(start_key, rr, joint, n_moves, lay, disc, disc_index, dense, index, h
     if dense:
         index[start_key] = 0
     else:
-        s = _slot_of(hkeys, start_key)
+        s = slot_of(hkeys, start_key)
         hkeys[s] = start_key
         hvals[s] = 0
     count = 1
@@ -267,11 +241,11 @@ def _reach(start_key, rr, joint, n_moves, lay, disc, disc_index, dense, index, h
                         if dense:
                             index[key] = idx
                         else:
-                            s = _slot_of(hkeys, key)
+                            s = slot_of(hkeys, key)
                             hkeys[s] = key
                             hvals[s] = idx
                             if 2 * (count + 1) > hkeys.shape[0]:
-                                hkeys, hvals = _grown(hkeys, hvals)
+                                hkeys, hvals = grown(hkeys, hvals)
                         count += 1
                     succ[base + m] = idx
         if count == hi:
@@ -516,10 +490,10 @@ def _reachable(
         )
     if dense:
         index = np.full(n_keys, _UNSEEN, dtype=np.int32)
-        hkeys, hvals = np.full(1, _EMPTY, dtype=np.int64), np.empty(1, dtype=np.int32)
+        hkeys, hvals = np.full(1, EMPTY, dtype=np.int64), np.empty(1, dtype=np.int32)
     else:
         index = np.empty(1, dtype=np.int32)
-        hkeys, hvals = np.full(1 << 10, _EMPTY, dtype=np.int64), np.empty(1 << 10, dtype=np.int32)
+        hkeys, hvals = np.full(1 << 10, EMPTY, dtype=np.int64), np.empty(1 << 10, dtype=np.int32)
     joint = joint_actions(n) if not rr else np.zeros((1, n), dtype=np.int64)
     lay, disc, disc_index = task.layout, task.disc, task.disc_index
     start_key = int(rules.encode_state(task.start_vertices, lay, disc_index)) * (n if rr else 1)

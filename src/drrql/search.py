@@ -67,14 +67,13 @@ from numba import njit
 
 from . import rules
 from .constants import ACTION_DELTAS, GOAL, N_ACTIONS, OK
+from .hashset import EMPTY, grown, slot_of
 from .task import HoseTask
 
 #: Largest visited array (bytes) kept dense; above it the visited set is a hash set.
 DENSE_LIMIT_BYTES = 1 << 30
 
 _UNSEEN = 0  # visited value of a node not reached yet (a zeroed dense table costs no pages)
-_EMPTY = np.int64(-1)  # hash-set key of a free slot
-_FIBONACCI = np.uint64(11400714819323198485)  # 2^64 / golden ratio
 
 
 class SearchLimitError(RuntimeError):
@@ -115,36 +114,12 @@ class SearchResult:
 
 
 @njit(cache=True, inline="always")
-def _slot_of(keys, key):
-    """The slot holding ``key``, or the free slot where it would go."""
-    mask = keys.shape[0] - 1
-    h = np.uint64(key) * _FIBONACCI
-    h ^= h >> np.uint64(32)
-    slot = np.int64(h & np.uint64(mask))
-    while keys[slot] != key and keys[slot] != _EMPTY:
-        slot = (slot + 1) & mask
-    return slot
-
-
-@njit(cache=True)
-def _grown(keys, vals):
-    new_keys = np.full(2 * keys.shape[0], _EMPTY, dtype=np.int64)
-    new_vals = np.empty(2 * keys.shape[0], dtype=vals.dtype)
-    for s in range(keys.shape[0]):
-        if keys[s] != _EMPTY:
-            t = _slot_of(new_keys, keys[s])
-            new_keys[t] = keys[s]
-            new_vals[t] = vals[s]
-    return new_keys, new_vals
-
-
-@njit(cache=True, inline="always")
 def _get(dense, table, keys, vals, node):
     """The visited value of ``node``, ``_UNSEEN`` when not reached."""
     if dense:
         return table[node]
-    slot = _slot_of(keys, node)
-    if keys[slot] == _EMPTY:
+    slot = slot_of(keys, node)
+    if keys[slot] == EMPTY:
         return _UNSEEN
     return vals[slot]
 
@@ -250,24 +225,24 @@ def _astar(start_verts, rr, joint, lay, disc, disc_index, dense, table, keys, va
     if dense:
         table[start] = width + n_moves
     else:
-        s = _slot_of(keys, start)
+        s = slot_of(keys, start)
         keys[s] = start
         vals[s] = width + n_moves
     seen = 1
     # the bucket queue
-    head = np.full(64 * h_span, _EMPTY, dtype=np.int64)
+    head = np.full(64 * h_span, EMPTY, dtype=np.int64)
     pool_node = np.empty(1024, dtype=np.int64)
     pool_next = np.empty(1024, dtype=np.int64)
     pool_node[0] = start
-    pool_next[0] = _EMPTY
+    pool_next[0] = EMPTY
     n_pool = 1
-    free = _EMPTY  # first reusable entry
+    free = EMPTY  # first reusable entry
     head[f0] = 0  # the start: f = f0, h = f0
     queued = 1
     cursor = f0
     expanded = 0
     while queued > 0:
-        while head[cursor] == _EMPTY:
+        while head[cursor] == EMPTY:
             cursor += 1
         f = f0 + cursor // h_span
         g = f - cursor % h_span
@@ -307,15 +282,15 @@ def _astar(start_verts, rr, joint, lay, disc, disc_index, dense, table, keys, va
                     continue
                 table[cnode] = value
             else:
-                slot = _slot_of(keys, cnode)
-                v = _UNSEEN if keys[slot] == _EMPTY else vals[slot]
+                slot = slot_of(keys, cnode)
+                v = _UNSEEN if keys[slot] == EMPTY else vals[slot]
                 if 0 <= _g_of(v, width) <= g + 1:
                     continue
                 vals[slot] = value
                 if v == _UNSEEN:
                     keys[slot] = cnode
                     if 2 * (seen + 1) > keys.shape[0]:
-                        keys, vals = _grown(keys, vals)
+                        keys, vals = grown(keys, vals)
             if v == _UNSEEN:
                 seen += 1
                 if max_nodes > 0 and seen > max_nodes:
@@ -323,10 +298,10 @@ def _astar(start_verts, rr, joint, lay, disc, disc_index, dense, table, keys, va
             h = _heuristic(child, rr, next_turn, lay)
             bucket = (g + 1 + h - f0) * h_span + h
             if bucket >= head.shape[0]:
-                bigger = np.full(max(2 * head.shape[0], bucket + 1), _EMPTY, dtype=np.int64)
+                bigger = np.full(max(2 * head.shape[0], bucket + 1), EMPTY, dtype=np.int64)
                 bigger[: head.shape[0]] = head
                 head = bigger
-            if free != _EMPTY:
+            if free != EMPTY:
                 entry = free
                 free = pool_next[entry]
             else:
@@ -429,11 +404,11 @@ def _visited_storage(n_nodes: int, dense: bool | None) -> tuple[bool, Any, Any, 
     if dense:
         # np.zeros: the pages no node touches are never materialized
         table = np.zeros(n_nodes, dtype=np.int64)
-        return True, table, np.full(1, _EMPTY, dtype=np.int64), np.empty(1, dtype=np.int64)
+        return True, table, np.full(1, EMPTY, dtype=np.int64), np.empty(1, dtype=np.int64)
     return (
         False,
         np.empty(1, dtype=np.int64),
-        np.full(1 << 10, _EMPTY, dtype=np.int64),
+        np.full(1 << 10, EMPTY, dtype=np.int64),
         np.empty(1 << 10, dtype=np.int64),
     )
 
