@@ -22,6 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from drrql.atomic import atomic_write
 from drrql.results.run_folder import git_revision
 
 EXPERIMENT_LINE = re.compile(r"^(\w+): (\d+) runs in .* \((\d+) s\)$")
@@ -71,7 +72,7 @@ def main() -> None:
     text = json.dumps(report, indent=1) + "\n"
     print(text, end="")
     if args.out is not None:
-        args.out.write_text(text)
+        atomic_write(args.out, text)
 
 
 if __name__ == "__main__":
