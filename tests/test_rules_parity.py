@@ -211,7 +211,12 @@ def test_paper_disc_has_49_offsets():
 @pytest.mark.parametrize("name", list(LAYOUTS))
 def test_incremental_single_mover_check_matches_the_full_rules(name):
     """The learners' incremental check equals the full rule set on every move of valid states."""
-    from drrql.rules import local_move_into, obstacle_flags, valid_local_move_into
+    from drrql.rules import (
+        local_move_into,
+        obstacle_flags,
+        valid_local_move_into,
+        valid_obstacle_flags,
+    )
 
     task = LAYOUTS[name]
     lay = task.layout
@@ -226,8 +231,8 @@ def test_incremental_single_mover_check_matches_the_full_rules(name):
                 b = valid_local_move_into(verts, robot, action, lay, fast)
                 assert a == b, (name, verts.tolist(), robot, action)
                 checked += 1
-            assert obstacle_flags(verts, robot, lay, full) == obstacle_flags(
-                verts, robot, lay, fast, True
+            assert obstacle_flags(verts, robot, lay, full) == valid_obstacle_flags(
+                verts, robot, lay, fast
             )
         robot, action = int(rng.integers(task.n_robots)), int(rng.integers(5))
         outcome, _ = local_move_into(verts, robot, action, lay, full)

@@ -28,6 +28,11 @@ def max_allowed(q, allowed) -> float:
     return best
 
 
+#: ``lowest_ties`` of the greedy evaluations (ties to the lowest action), as a numpy bool: numba
+#: compiles a callee once more for a literal ``True``, and training passes the config's flag.
+LOWEST_TIES = np.bool_(True)
+
+
 @njit(cache=True)
 def greedy(q, allowed, rng, lowest_ties) -> int:
     """argmax over allowed actions; ties to the lowest index, or uniformly at random."""

@@ -115,7 +115,7 @@ def _within_box(px, py, ax, ay, bx, by):
     return min(ax, bx) <= px <= max(ax, bx) and min(ay, by) <= py <= max(ay, by)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def segments_touch(ax, ay, bx, by, cx, cy, dx, dy) -> bool:
     """Whether the closed segments a–b and c–d share at least one point (degenerate ones too)."""
     if (
@@ -147,7 +147,7 @@ def _folds_back(ax, ay, bx, by, cx, cy) -> bool:
     return ux * vy - uy * vx == 0 and ux * vx + uy * vy > 0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def polyline_is_simple(verts) -> bool:
     """docs/spec.md §1.3 class 4, first half: no two non-adjacent segments touch, no adjacent pair folds back."""
     n = verts.shape[0] - 1
@@ -163,7 +163,7 @@ def polyline_is_simple(verts) -> bool:
     return True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def path_meets_old_hose(old, new, v) -> bool:
     """docs/spec.md §1.3 class 4, second half: vertex v's path old→new touches an old segment not its own.
 
@@ -235,17 +235,17 @@ def violated_classes(old, new, lay) -> int:
             break
     if lay.check_crossing:
         crossing = not polyline_is_simple(new)
-        v = 1
-        while not crossing and v <= n:
-            moved = new[v, 0] != old[v, 0] or new[v, 1] != old[v, 1]
-            crossing = moved and path_meets_old_hose(old, new, v)
-            v += 1
+        mover = np.int64(1)  # not the literal 1: one specialization of path_meets_old_hose
+        while not crossing and mover <= n:
+            moved = new[mover, 0] != old[mover, 0] or new[mover, 1] != old[mover, 1]
+            crossing = moved and path_meets_old_hose(old, new, mover)
+            mover += 1
         if crossing:
             bits |= HOSE_CROSSING_BIT
     return bits
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _mover_collides(new, v) -> bool:
     """Whether vertex v shares its cell with another robot (class 2 for a single mover)."""
     for w in range(1, new.shape[0]):
@@ -254,7 +254,7 @@ def _mover_collides(new, v) -> bool:
     return False
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _mover_crosses(old, new, v) -> bool:
     """Class 4 for a move of vertex v alone from a simple ``old``: its path, the folds at the joints
     of its two segments and those segments against every non-adjacent one."""
@@ -368,25 +368,31 @@ def valid_local_move_into(verts, robot, action, lay, out):
 
 
 @njit(cache=True)
-def obstacle_flags(verts, robot, lay, scratch, valid=False) -> int:
+def obstacle_flags(verts, robot, lay, scratch) -> int:
     """Four flag bits (up, right, down, left): bit d set when 0-based robot's single move d
-    would cause ``collision`` or ``hose_crossing`` (docs/spec.md §1.5). ``scratch``: an (N + 1, 2) buffer.
-    ``valid``: ``verts`` is known to violate nothing (then the incremental check is used)."""
+    would cause ``collision`` or ``hose_crossing`` (docs/spec.md §1.5). ``scratch``: an (N + 1, 2)
+    buffer. :func:`valid_obstacle_flags` gives the same bits faster for a state violating nothing."""
     flags = 0
-    if valid:  # only the mover changes: one copy, and just the two classes a flag reports
-        v = robot + 1
-        copy_vertices(verts, scratch)
-        for d in range(4):
-            scratch[v, 0] = verts[v, 0] + ACTION_DELTAS[d, 0]
-            scratch[v, 1] = verts[v, 1] + ACTION_DELTAS[d, 1]
-            if _mover_collides(scratch, v) or (
-                lay.check_crossing and _mover_crosses(verts, scratch, v)
-            ):
-                flags |= 1 << d
-        return flags
     for d in range(4):
         _, bits = local_move_into(verts, robot, d, lay, scratch)
         if bits & OBSTACLE_BITS:
+            flags |= 1 << d
+    return flags
+
+
+@njit(cache=True)
+def valid_obstacle_flags(verts, robot, lay, scratch) -> int:
+    """:func:`obstacle_flags` of a state ``verts`` known to violate nothing: only the mover
+    changes, so one copy and the two classes a flag reports are checked incrementally."""
+    flags = 0
+    v = robot + 1
+    copy_vertices(verts, scratch)
+    for d in range(4):
+        scratch[v, 0] = verts[v, 0] + ACTION_DELTAS[d, 0]
+        scratch[v, 1] = verts[v, 1] + ACTION_DELTAS[d, 1]
+        if _mover_collides(scratch, v) or (
+            lay.check_crossing and _mover_crosses(verts, scratch, v)
+        ):
             flags |= 1 << d
     return flags
 

@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit
 
 from ..constants import GOAL, N_ACTIONS, OK
-from ..explore import greedy, is_greedy, max_allowed, schedule, select
+from ..explore import LOWEST_TIES, greedy, is_greedy, max_allowed, schedule, select
 from ..learners.base import LOCAL_MOVES, mark_tip
 from ..learners.round_robin.kernel import (
     COMMUNICATION_FREE,
@@ -196,7 +196,7 @@ def evaluate_round_robin(lay, disc_index, start, p, max_cycles, rng, arrays, w):
             arrays.veto_fails, arrays.veto_tries, arrays.veto_base, arrays.veto_noisy, p, verts,
             i, fl, lay, disc_index,
         )  # fmt: skip
-        action = greedy(values, allowed, rng, True)
+        action = greedy(values, allowed, rng, LOWEST_TIES)
         executed = slip_action(action, lay, rng)
         outcome, bits, reward = geds_local_move(lay, disc_index, w, verts, i, executed, new)
         ret += discount * reward

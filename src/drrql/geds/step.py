@@ -51,10 +51,10 @@ from ..constants import (
 from ..rules import (
     encode_state,
     joint_move_into,
-    obstacle_flags,
     outcome_of,
     reward_of,
     valid_local_move_into,
+    valid_obstacle_flags,
 )
 from .kernels import implicit_euler, static_solve
 
@@ -562,4 +562,4 @@ def geds_flags(lay, w, verts, robot, scratch):
     grid-trained tables are keyed by) or :func:`spline_flags`."""
     if w.flag_source == SPLINE_FLAGS and w.physics != GRID_RULES:
         return spline_flags(lay, w, verts, robot)
-    return obstacle_flags(verts, robot, lay, scratch, True)
+    return valid_obstacle_flags(verts, robot, lay, scratch)

@@ -53,7 +53,7 @@ import numpy as np
 from numba import njit
 
 from ...constants import GOAL, N_ACTIONS, OK
-from ...explore import SOFTMAX, greedy, schedule, select, softmax
+from ...explore import LOWEST_TIES, SOFTMAX, greedy, schedule, select, softmax
 from ...rules import copy_vertices, encode_state, joint_move_into, reward_of
 from ...tables import SparseTable, find_or_insert, find_row
 from ..base import LOCAL_MOVES, mark_tip
@@ -180,7 +180,7 @@ def evaluate_independent(rule, lay, disc_index, start, p, max_steps, rng, keys, 
             if row >= 0:
                 a = pi[i, row] if rule == DQL else -1
                 if a < 0:
-                    a = greedy(q[i, row], p.all_actions, rng, True)
+                    a = greedy(q[i, row], p.all_actions, rng, LOWEST_TIES)
             actions[i] = a
         slip_all(actions, executed, lay, rng)
         outcome, bits = joint_move_into(verts, executed, lay, new)

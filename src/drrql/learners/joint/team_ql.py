@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 from ...constants import GOAL, N_ACTIONS, OK
-from ...explore import schedule
+from ...explore import LOWEST_TIES, schedule
 from ...rules import copy_vertices, encode_state, joint_move_into, reward_of
 from ...tables import SparseTable, find_or_insert, find_row
 from ..base import LOCAL_MOVES, mark_tip
@@ -76,7 +76,7 @@ def evaluate_team(lay, disc_index, start, p, max_steps, rng, keys, rowmap, q):
     ret, discount, outcome, steps = 0.0, 1.0, OK, 0
     for _ in range(max_steps):
         row = find_row(keys, rowmap, 0, encode_state(verts, lay, disc_index))
-        joint = row_greedy(q[0, row], rng, True) if row >= 0 else 0
+        joint = row_greedy(q[0, row], rng, LOWEST_TIES) if row >= 0 else 0
         decode_joint(joint, actions)
         slip_all(actions, executed, lay, rng)
         outcome, bits = joint_move_into(verts, executed, lay, new)

@@ -10,16 +10,16 @@ import numpy as np
 from numba import njit
 
 from ...constants import ACTION_DELTAS, N_ACTIONS, NONE, OK
-from ...explore import greedy
+from ...explore import LOWEST_TIES, greedy
 from ...rules import (
     copy_vertices,
     decode_state_into,
     encode_state,
     joint_move_into,
     local_move_into,
-    obstacle_flags,
     reward_of,
     slip_action,
+    valid_obstacle_flags,
 )
 from ...tables import find_row
 from ...vetoes import COLLISION_MODULE, allowed_actions, key_allowed, module_keys
@@ -78,7 +78,7 @@ def unseen_node_values(a, i, verts, code, p, lay, disc_index, scratch, values) -
     prove safe the violation reward, as :func:`.kernel.task_value` (``greedy_unseen``; else 0
     throughout). Returns the safe set; ``values`` (5,) is filled."""
     n = lay.n_robots
-    flags = obstacle_flags(verts, i, lay, scratch, True)
+    flags = valid_obstacle_flags(verts, i, lay, scratch)
     allowed = ALL_ACTIONS
     if p.vetoes:
         allowed = allowed_actions(
@@ -123,16 +123,16 @@ def greedy_plus(a, p, verts, code, i, lay, disc_index, scratch, values, rng) -> 
     row = find_row(a.keys, a.rowmap, i, code * lay.n_robots + i)
     if row < 0:
         allowed = unseen_node_values(a, i, verts, code, p, lay, disc_index, scratch, values)
-        return greedy(values, allowed, rng, True)
+        return greedy(values, allowed, rng, LOWEST_TIES)
     allowed = ALL_ACTIONS
     if p.vetoes:
         allowed = allowed_actions(
-            a.veto_fails, a.veto_tries, a.veto_base, i, verts, a.flags[i, row], lay, disc_index,
-            p.veto_threshold, p.veto_z, a.veto_noisy[i],
+            a.veto_fails, a.veto_tries, a.veto_base, i, verts, np.int64(a.flags[i, row]), lay,
+            disc_index, p.veto_threshold, p.veto_z, a.veto_noisy[i],
         )  # fmt: skip
     for b in range(N_ACTIONS):
         values[b] = task_value(a, i, row, b, lay)
-    return greedy(values, allowed, rng, True)
+    return greedy(values, allowed, rng, LOWEST_TIES)
 
 
 @njit(cache=True)
@@ -198,8 +198,8 @@ def compose_robot_plus(
             safe[j] = ALL_ACTIONS
             if p.vetoes:
                 safe[j] = allowed_actions(
-                    a.veto_fails, a.veto_tries, a.veto_base, i, verts, a.flags[i, row], lay,
-                    disc_index, p.veto_threshold, p.veto_z, a.veto_noisy[i],
+                    a.veto_fails, a.veto_tries, a.veto_base, i, verts, np.int64(a.flags[i, row]),
+                    lay, disc_index, p.veto_threshold, p.veto_z, a.veto_noisy[i],
                 )  # fmt: skip
             for b in range(N_ACTIONS):
                 seen[b] = task_value(a, i, row, b, lay)
@@ -209,7 +209,7 @@ def compose_robot_plus(
             values[b] += probs[j] * (seen[b] if safe[j] >> b & 1 else lay.violation_reward)
         if probs[j] > likeliest:  # choose among the actions safe in the likeliest state
             allowed, likeliest = safe[j], probs[j]
-    best = NONE
+    best = np.int64(NONE)  # not the literal: one specialization of the callees
     if live > 0:
         top = -np.inf
         for b in range(N_ACTIONS):
@@ -218,13 +218,13 @@ def compose_robot_plus(
         if top <= 0.0 and allowed >> NONE & 1 and values[NONE] == top:
             best = NONE  # no route to the goal known: a blind move is not worth a joint step
     if p.vetoes and p.simultaneous_safe:  # wait while the move is unsafe at the start
-        key = a.veto_base[COLLISION_MODULE] + obstacle_flags(start, i, lay, scratch, True)
+        key = a.veto_base[COLLISION_MODULE] + valid_obstacle_flags(start, i, lay, scratch)
         start_safe = key_allowed(
             a.veto_fails, a.veto_tries, i, key, p.veto_threshold, p.veto_z, a.veto_noisy[i]
         )
         if not (start_safe >> best & 1):
             best = NONE
-    m2 = 0
+    m2 = np.int64(0)
     for j in range(m):
         if terminal[j]:
             m2 = add_entry(codes2, probs2, terminal2, m2, codes[j], probs[j], True)
@@ -242,7 +242,7 @@ def composed_actions_plus(lay, disc, disc_index, p, code0, a, actions, buffers):
     turn, each on the message of the one before."""
     codes, probs, terminal, codes2, probs2, terminal2, rows, verts, scratch = buffers
     codes[0], probs[0], terminal[0] = code0, 1.0, False
-    m = 1
+    m = np.int64(1)
     start = np.empty_like(verts)
     decode_state_into(code0, lay, disc, start)
     safe = np.empty(rows.shape[0], dtype=np.int64)  # robot i's safe set at each predicted state

@@ -74,10 +74,10 @@ from ...rules import (
     copy_vertices,
     decode_state_into,
     encode_state,
-    obstacle_flags,
     reward_of,
     slip_refcounted,
     valid_local_move_into,
+    valid_obstacle_flags,
 )
 from ...tables import find_or_insert, find_row
 from ...vetoes import allowed_actions, module_keys, record
@@ -121,7 +121,7 @@ def node_row(a, i, verts, code, turn, lay, disc_index, scratch, real):
     if inserted:
         a.code[i, row] = code
         a.turn[i, row] = turn
-        a.flags[i, row] = obstacle_flags(verts, turn, lay, scratch, True)
+        a.flags[i, row] = valid_obstacle_flags(verts, turn, lay, scratch)
         tip = verts.shape[0] - 1
         cell = (verts[tip, 0] + lay.half_width) * (2 * lay.half_height + 1) + (
             verts[tip, 1] + lay.half_height
@@ -145,14 +145,14 @@ def set_safe(a, i, row, verts, p, lay, disc_index):
     """Robot i's view of the mover's safe set at the node — its own vetoes at its own node, its
     model of the teammate's elsewhere — and of the actions those modules have seen succeed in
     every pair they would touch (``proven``)."""
-    turn = a.turn[i, row]
+    turn = np.int64(a.turn[i, row])  # int64 throughout: one specialization of the callees
     fails = a.veto_fails if turn == i else a.team_fails[i]
     tries = a.veto_tries if turn == i else a.team_tries[i]
     if not p.vetoes:
         a.safe[i, row] = ALL_ACTIONS
     else:
         a.safe[i, row] = allowed_actions(
-            fails, tries, a.veto_base, turn, verts, a.flags[i, row], lay, disc_index,
+            fails, tries, a.veto_base, turn, verts, np.int64(a.flags[i, row]), lay, disc_index,
             p.veto_threshold, p.veto_z, a.veto_noisy[i],
         )  # fmt: skip
     keys = module_keys(verts, turn, a.flags[i, row], lay, disc_index, a.veto_base)
@@ -265,7 +265,7 @@ def imagine_leaf(a, i, code, turn, p, lay, disc_index):
     from the decoded state, its entries the modules prove, backed up. It imagines no further."""
     verts, scratch = a.scratch[0], a.scratch[1]
     decode_state_into(code, lay, a.disc, verts)
-    row = node_row(a, i, verts, code, turn, lay, disc_index, scratch, False)
+    row = node_row(a, i, verts, code, turn, lay, disc_index, scratch, IMAGINED)
     set_safe(a, i, row, verts, p, lay, disc_index)
     for b in range(N_ACTIONS):
         infer_entry(a, i, row, b, lay, disc_index)
@@ -309,6 +309,9 @@ def infer_row(a, i, row, p, lay, disc_index):
     if filled:
         refresh_row(a, i, row, p, slip_estimate(a, i), lay)
 
+
+#: ``real`` of :func:`node_row`, as numpy bools: numba compiles a callee once per literal.
+REAL, IMAGINED = np.bool_(True), np.bool_(False)
 
 #: The opposite of each action (its displacement reversed).
 OPPOSITE = np.array([2, 3, 0, 1, 4], dtype=np.int64)
@@ -357,7 +360,7 @@ def see_tip(a, i, verts, lay, p):
             row = a.tip_head[i, (nx + lay.half_width) * height + ny + lay.half_height]
             while row >= 0:
                 if a.turn[i, row] == lay.n_robots - 1:
-                    push_predecessors(a, i, row, 1.0, p)
+                    push_predecessors(a, i, np.int64(row), 1.0, p)
                 row = a.tip_next[i, row]
 
 
@@ -382,12 +385,12 @@ def _directed_value(a, i, row, b, p, lay) -> float:
 @njit(cache=True)
 def directed_action(a, i, row, allowed, p, lay, rng) -> int:
     """The argmax over allowed actions of the behaviour value (module docstring), ties at random."""
-    best, count = -np.inf, 0
+    best, count = -np.inf, np.int64(0)  # int64: one specialization of integer_refcounted
     for b in range(N_ACTIONS):
         if allowed >> b & 1:
             v = _directed_value(a, i, row, b, p, lay)
             if v > best:
-                best, count = v, 1
+                best, count = v, np.int64(1)
             elif v == best:
                 count += 1
     pick = integer_refcounted(rng, count)
@@ -411,7 +414,7 @@ def directed_action(a, i, row, allowed, p, lay, rng) -> int:
 def enter_node(a, i, verts, code, turn, p, lay, disc_index, scratch) -> int:
     """Robot i's row of the node a real move reached (a new row: the entries that lead into it)."""
     before = a.size[i]
-    row = node_row(a, i, verts, code, turn, lay, disc_index, scratch, True)
+    row = node_row(a, i, verts, code, turn, lay, disc_index, scratch, REAL)
     if a.size[i] > before:
         infer_into(a, i, row, p, lay, disc_index)
     return row
@@ -429,7 +432,7 @@ def see_node(a, i, verts, code, turn, p, lay, disc_index, scratch) -> int:
 def mover_acts(a, i, row, p, lay, temperature, rng, touched, t):
     """Robot i's turn at its row: its sweeps, its choice and the slip; returns (commanded,
     executed). ``touched[t]`` gets the row on its first visit this episode (DIRECTED)."""
-    allowed = a.safe[i, row]
+    allowed = np.int64(a.safe[i, row])  # int64 throughout: one specialization of the callees
     plan(a, i, p, rng, lay)  # between its turns: just before acting
     refresh_row(a, i, row, p, slip_estimate(a, i), lay)
     if p.exploration == DIRECTED:

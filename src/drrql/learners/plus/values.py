@@ -90,7 +90,7 @@ def task_value(a, i, row, b, lay) -> float:
     return 0.0 if a.proven[i, row] >> b & 1 else lay.violation_reward
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def node_values(a, i, row, p, p_slip, lay):
     """(V^e, V^x) of robot i's row (see the module docstring). In the slip term, an executed
     action counts its :func:`task_value` for Q^e and, never seen at the node, as much as the
@@ -126,7 +126,7 @@ def node_values(a, i, row, p, p_slip, lay):
 @njit(cache=True, inline="always")
 def backup(a, i, row, b, p, p_slip, lay):
     """Q^e and Q^x of executing b at robot i's row, from the entry and its successor's values."""
-    nxt = a.nxt[i, row, b]
+    nxt = np.int64(a.nxt[i, row, b])  # int64: one specialization of node_values
     if nxt == UNKNOWN:
         return
     r = a.rew[i, row, b]
@@ -181,7 +181,7 @@ def plan(a, i, p, rng, lay):
     elif p.plan == PLAN_DYNA:
         rows = a.size[i]
         for _ in range(p.budget if rows > 0 else 0):
-            row, b = integer_refcounted(rng, rows), integer_refcounted(rng, N_ACTIONS)
+            row, b = integer_refcounted(rng, rows), integer_refcounted(rng, np.int64(N_ACTIONS))
             backup(a, i, row, b, p, p_slip, lay)
 
 

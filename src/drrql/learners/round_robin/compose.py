@@ -37,7 +37,7 @@ from .kernel import UTS_CODE, key_of, owner_of, safe_actions
 MAX_MESSAGE = 1 << 15
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def add_entry(codes, probs, terminal, m, code, prob, is_terminal):
     """Add probability mass to ``code`` in the message (merging duplicates); returns the new size."""
     for j in range(m):
@@ -106,14 +106,14 @@ def compose_robot(lay, disc, disc_index, p, i, arrays, message, m, out, rows, ve
         if row >= 0:
             for a in range(N_ACTIONS):
                 values[a] += probs[j] * arrays.q[owner, row, a]
-    best = NONE
+    best = np.int64(NONE)  # not the literal: one specialization of the callees
     if live > 0:
         top = -np.inf
         for a in range(N_ACTIONS):
             if allowed >> a & 1 and values[a] > top:
                 top = values[a]
                 best = a
-    m2 = 0
+    m2 = np.int64(0)
     for j in range(m):
         if terminal[j]:
             m2 = add_entry(codes2, probs2, terminal2, m2, codes[j], probs[j], True)
@@ -133,7 +133,7 @@ def composed_actions(lay, disc, disc_index, p, code0, arrays, actions, buffers):
     compiled function as an argument once its index holds two.)"""
     codes, probs, terminal, codes2, probs2, terminal2, rows, verts, scratch = buffers
     codes[0], probs[0], terminal[0] = code0, 1.0, False
-    m = 1
+    m = np.int64(1)
     message, out = (codes, probs, terminal), (codes2, probs2, terminal2)
     for i in range(lay.n_robots):
         actions[i], m2 = compose_robot(

@@ -43,7 +43,15 @@ import numpy as np
 from numba import njit
 
 from ...constants import ACTION_DELTAS, GOAL, N_ACTIONS, OK
-from ...explore import SOFTMAX, greedy, is_greedy, max_allowed, schedule, select_refcounted
+from ...explore import (
+    LOWEST_TIES,
+    SOFTMAX,
+    greedy,
+    is_greedy,
+    max_allowed,
+    schedule,
+    select_refcounted,
+)
 from ...rules import (
     copy_vertices,
     decode_state_into,
@@ -54,6 +62,7 @@ from ...rules import (
     slip_action,
     slip_refcounted,
     valid_local_move_into,
+    valid_obstacle_flags,
 )
 from ...tables import find_or_insert, find_row, prefetch_key, prefetch_row
 from ...vetoes import ALL_ACTIONS, allowed_actions, record
@@ -152,7 +161,7 @@ def key_of(variant, code, robot, n):
     return code * n + robot if variant in (CENTRALIZED, REPLICATED) else code
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def td_update(q, owner, row, action, target, p, trace_pair, trace_e, trace_len):
     """Q ← Q + α δ e over the owner's traces (just the pair itself when λ = 0)."""
     delta = target - q[owner, row, action]
@@ -209,11 +218,11 @@ def row_of(keys, rowmap, size, flags, variant, verts, code, robot, lay, scratch)
         keys, rowmap, size, owner, key_of(variant, code, robot, lay.n_robots)
     )
     if inserted:
-        flags[owner, row] = obstacle_flags(verts, robot, lay, scratch, True)
+        flags[owner, row] = valid_obstacle_flags(verts, robot, lay, scratch)
     return row
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def new_row(keys, rowmap, size, flags, p, verts, code, robot, lay, scratch):
     """:func:`row_of` for the grid kernel: without vetoes the flags of a new row are left for
     later (:data:`FLAGS_LATER`), as nothing reads them while training."""
@@ -222,7 +231,7 @@ def new_row(keys, rowmap, size, flags, p, verts, code, robot, lay, scratch):
         keys, rowmap, size, owner, key_of(p.variant, code, robot, lay.n_robots)
     )
     if inserted and p.vetoes:
-        flags[owner, row] = obstacle_flags(verts, robot, lay, scratch, True)
+        flags[owner, row] = valid_obstacle_flags(verts, robot, lay, scratch)
     return row
 
 
@@ -242,10 +251,10 @@ def fill_flags(keys, flags, variant, owner, lay, disc):
             robot = key % n
             key //= n
         decode_state_into(key, lay, disc, verts)
-        flags[row] = obstacle_flags(verts, robot, lay, scratch, True)
+        flags[row] = valid_obstacle_flags(verts, robot, lay, scratch)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def safe_actions(
     veto_fails, veto_tries, veto_base, veto_noisy, p, verts, robot, flags, lay, disc_index
 ):
@@ -334,7 +343,7 @@ def open_cycle(pend, i, row, action, reward, gamma):
             pend.discount[j] *= gamma
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def close_cycles_at_end(outcome, q, pend, p, trace_pair, trace_e, trace_len):
     """Eq. 12 at a terminal move: every open cycle's target is its reward sum (plus, with the
     authors' goal bootstrap, γ max Q at the state after the robot's own last move)."""
@@ -416,8 +425,8 @@ def train_episode(lay, disc_index, start, p, episode, rng, arrays, pend, buffers
         arrays.counters[LOCAL_MOVES] += 1
         if p.vetoes:
             record(
-                arrays.veto_fails, arrays.veto_tries, arrays.veto_base, i, verts, flags[owner, row], lay,
-                disc_index, action, bits,
+                arrays.veto_fails, arrays.veto_tries, arrays.veto_base, i, verts,
+                np.int64(flags[owner, row]), lay, disc_index, action, bits,
             )  # fmt: skip
         next_code = UTS_CODE if bits else reached  # encode_state(new): the same positions
         record_model(
@@ -457,7 +466,7 @@ def train_episode(lay, disc_index, start, p, episode, rng, arrays, pend, buffers
             o_next = owner_of(variant, j)
             allowed_next = safe_actions(
                 arrays.veto_fails, arrays.veto_tries, arrays.veto_base, arrays.veto_noisy, p, new,
-                j, flags[o_next, row_next], lay, disc_index,
+                j, np.int64(flags[o_next, row_next]), lay, disc_index,
             )  # fmt: skip
             if learn:
                 target = reward + p.gamma * max_allowed(q[o_next, row_next], allowed_next)
@@ -522,7 +531,7 @@ def greedy_action(
     allowed = safe_actions(
         veto_fails, veto_tries, veto_base, veto_noisy, p, verts, robot, robot_flags, lay, disc_index
     )
-    return greedy(values, allowed, rng, True)
+    return greedy(values, allowed, rng, LOWEST_TIES)
 
 
 @njit(cache=True)
