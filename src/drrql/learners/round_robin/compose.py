@@ -52,7 +52,7 @@ def add_entry(codes, probs, terminal, m, code, prob, is_terminal):
     return m + 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def predict_counted(
     arrays, p, owner, row, action, code, prob, is_terminal, codes, probs, terminal, m
 ):
@@ -125,7 +125,7 @@ def compose_robot(lay, disc, disc_index, p, i, arrays, message, m, out, rows, ve
     return best, m2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def composed_actions(lay, disc, disc_index, p, code0, arrays, actions, buffers):
     """Fill ``actions`` (N,) with the composed joint action at state ``code0`` (Eq. 15):
     :func:`compose_robot` for each robot in turn, each on the message of the one before.

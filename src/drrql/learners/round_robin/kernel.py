@@ -366,7 +366,7 @@ def note_goal(episode, counters):
 # --------------------------------------------------------------------------- training
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def train_episode(lay, disc_index, start, p, episode, rng, arrays, pend, buffers):
     """One training episode of the D-RR-QL family (see the module docstring).
 
