@@ -420,7 +420,7 @@ def enter_node(a, i, verts, code, turn, p, lay, disc_index, scratch) -> int:
     return row
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def see_node(a, i, verts, code, turn, p, lay, disc_index, scratch) -> int:
     """Robot i at the node of the coming move: its row, and its view of the mover's safe set."""
     row = enter_node(a, i, verts, code, turn, p, lay, disc_index, scratch)
@@ -428,7 +428,7 @@ def see_node(a, i, verts, code, turn, p, lay, disc_index, scratch) -> int:
     return row
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def mover_acts(a, i, row, p, lay, temperature, rng, touched, t):
     """Robot i's turn at its row: its sweeps, its choice and the slip; returns (commanded,
     executed). ``touched[t]`` gets the row on its first visit this episode (DIRECTED)."""
@@ -450,7 +450,7 @@ def mover_acts(a, i, row, p, lay, temperature, rng, touched, t):
     return commanded, slip_refcounted(commanded, lay, rng)
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def learn_move(a, i, mover, row, commanded, verts, new, bits, p, lay, disc_index) -> int:
     """Robot i reads the executed action off the move from ``verts`` to ``new`` and feeds its
     vetoes: its own and its slip counts when it moved (``commanded`` is then its command), else
@@ -476,7 +476,7 @@ def learn_move(a, i, mover, row, commanded, verts, new, bits, p, lay, disc_index
     return executed
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def see_move(
     a, i, row, executed, new, next_code, mover, outcome, reward, p, lay, disc_index, scratch
 ):
@@ -495,7 +495,7 @@ def see_move(
         optimistic_start(a, i, p, lay)
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def forget_visits(a, i, touched):
     """The episode is over: robot i forgets which actions it took where (``touched``)."""
     n = a.size.shape[0]
@@ -505,7 +505,7 @@ def forget_visits(a, i, touched):
             touched[t] = -1
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def train_episode(lay, disc_index, start, p, episode, rng, a, buffers):
     """One training episode of drrql-plus (see the module docstring): every robot's steps in
     turn, the environment's move and its record (tip cells, counters)."""
