@@ -118,7 +118,7 @@ class Robot:
         row_, action, _ = rk.choose(lay, di, p, i, verts, code, 1.0, rng, arrays, pend, new)
         rk.own_move_seen(lay, di, p, i, verts, row_, action, 0, code, 0.0, arrays, pend)
         rk.collect(p, i, 0.0, pend)
-        rk.after_own_move(lay, p, i, verts, code, arrays, pend, new)
+        rk.after_own_move(p, i, code, pend)
         value = rk.value_message(lay, di, p, i, verts, code, arrays, new)
         rk.learn_from_value(p, i, row_, action, 0.0, value, arrays)
         rk.truncation(lay, di, p, verts, code, arrays, pend, new)
@@ -298,7 +298,7 @@ class Robot:
     def start_training_episode(self) -> None:
         """This robot's part of a training episode's start: its open cycle and traces reset."""
         self.pend.row[self.index] = -1
-        self.pend.after_row[self.index] = -1
+        self.pend.after_code[self.index] = -1
         self.learner.trace_len[self.index] = 0
         if self.learner.table.reserve(self.task.max_cycles * self.n + 2):
             self.arrays = self.learner.arrays()
@@ -471,10 +471,7 @@ class Robot:
                 p, self.index, self.index, outcome, reward, row, action, self.arrays, self.pend
             )
         else:
-            decode_state_into(next_code, self.lay, self.disc, self.new)
-            rk.after_own_move(
-                self.lay, p, self.index, self.new, next_code, self.arrays, self.pend, self.scratch
-            )
+            rk.after_own_move(p, self.index, next_code, self.pend)
         return True
 
     def end_episode(self) -> None:

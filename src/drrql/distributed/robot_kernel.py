@@ -17,6 +17,7 @@ from ..learners.base import FIRST_TRAIN_GOAL, LOCAL_MOVES, TRAIN_GOALS, mark_tip
 from ..learners.round_robin.kernel import (
     COMMUNICATION_FREE,
     UTS_CODE,
+    after_value,
     greedy_action,
     record_model,
     row_of,
@@ -95,15 +96,18 @@ def episode_ends(p, robot, mover, outcome, reward, row, action, arrays, pend):
     """Every robot at the move that ends the episode (goal or UTS): the communication-free
     close of its open cycle on the reward sum; the one-step variants' mover learns r alone."""
     if outcome == GOAL and robot == mover:
-        pend.after_row[robot] = -1
+        pend.after_code[robot] = -1
     if not (p.update_on_failure or reward >= 0.0):
         return
     q = arrays.q
     if p.variant == COMMUNICATION_FREE:
         if pend.row[robot] >= 0:
             target = pend.ret[robot]
-            if outcome == GOAL and p.goal_bootstrap and pend.after_row[robot] >= 0:
-                target += p.gamma * q[robot, pend.after_row[robot]].max()
+            if outcome == GOAL and p.goal_bootstrap and pend.after_code[robot] >= 0:
+                target += p.gamma * after_value(
+                    q, arrays.keys, arrays.rowmap, p.variant, robot, pend.after_code[robot],
+                    pend.row.shape[0],
+                )  # fmt: skip
             td_update(
                 q, robot, pend.row[robot], pend.action[robot], target, p, arrays.trace_pair,
                 arrays.trace_e, arrays.trace_len,
@@ -115,14 +119,11 @@ def episode_ends(p, robot, mover, outcome, reward, row, action, arrays, pend):
 
 
 @njit(cache=True)
-def after_own_move(lay, p, robot, new, next_code, arrays, pend, scratch):
-    """Communication-free with the authors' goal bootstrap: the mover's row of the state after
-    its move."""
-    if p.variant == COMMUNICATION_FREE and p.goal_bootstrap:
-        pend.after_row[robot] = row_of(
-            arrays.keys, arrays.rowmap, arrays.size, arrays.flags, p.variant, new, next_code,
-            robot, lay, scratch,
-        )  # fmt: skip
+def after_own_move(p, robot, next_code, pend):
+    """Communication-free: the state after the mover's move, which the authors' goal bootstrap
+    reads if the goal ends its cycle."""
+    if p.variant == COMMUNICATION_FREE:
+        pend.after_code[robot] = next_code
 
 
 @njit(cache=True)

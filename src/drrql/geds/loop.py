@@ -86,7 +86,7 @@ def train_episode(lay, disc_index, start, p, episode, rng, arrays, pend, buffers
     copy_vertices(start, verts)
     code = encode_state(verts, lay, disc_index)
     pend.row[:] = -1
-    pend.after_row[:] = -1
+    pend.after_code[:] = -1
     trace_len[:] = 0
     mark_tip(verts, lay, arrays.tip_seen, arrays.counters)
     for t in range(lay.max_cycles * n):
@@ -120,16 +120,18 @@ def train_episode(lay, disc_index, start, p, episode, rng, arrays, pend, buffers
             if outcome == GOAL:
                 note_goal(episode, arrays.counters)
                 mark_tip(new, lay, arrays.tip_seen, arrays.counters)
-                pend.after_row[i] = -1  # the mover's own move ended the episode
+                pend.after_code[i] = -1  # the mover's own move ended the episode
             if learn:
                 if variant == COMMUNICATION_FREE:
-                    close_cycles_at_end(outcome, q, pend, p, trace_pair, trace_e, trace_len)
+                    close_cycles_at_end(
+                        outcome, q, arrays.keys, arrays.rowmap, pend, p, trace_pair, trace_e,
+                        trace_len,
+                    )  # fmt: skip
                 else:
                     td_update(q, owner, row, action, reward, p, trace_pair, trace_e, trace_len)
             return
         if variant == COMMUNICATION_FREE:
-            if p.goal_bootstrap:
-                pend.after_row[i] = geds_row(arrays, variant, new, next_code, i, lay, scratch, w)
+            pend.after_code[i] = next_code  # read by the goal bootstrap only
         else:  # one-step target with the next robot's max (the message, or the shared table)
             j = (t + 1) % n
             row_next = geds_row(arrays, variant, new, next_code, j, lay, scratch, w)

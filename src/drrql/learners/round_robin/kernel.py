@@ -132,7 +132,7 @@ class Pending(NamedTuple):
     action: np.ndarray  # (N,) int64 its action then
     ret: np.ndarray  # (N,) float64 Σ γ^k r_{t+k} so far
     discount: np.ndarray  # (N,) float64 γ^k for the next reward
-    after_row: np.ndarray  # (N,) int64 goal_bootstrap: row of the state after its own last move
+    after_code: np.ndarray  # (N,) int64 goal_bootstrap: code of the state after its own last move
 
 
 def new_buffers(start: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -343,16 +343,27 @@ def open_cycle(pend, i, row, action, reward, gamma):
             pend.discount[j] *= gamma
 
 
+@njit(cache=True, inline="always")
+def after_value(q, keys, rowmap, variant, robot, code, n):
+    """The goal bootstrap's max_a Q of robot's row at state ``code``: 0 when it has no row, what
+    a new row holds. The row is looked up at the goal instead of created at the move, so rows
+    exist only where robots acted (the same targets with about a fifth fewer rows)."""
+    owner = owner_of(variant, robot)
+    row = find_row(keys, rowmap, owner, key_of(variant, code, robot, n))
+    return row_max(q, owner, row, ALL_ACTIONS) if row >= 0 else 0.0
+
+
 @njit(cache=True)
-def close_cycles_at_end(outcome, q, pend, p, trace_pair, trace_e, trace_len):
+def close_cycles_at_end(outcome, q, keys, rowmap, pend, p, trace_pair, trace_e, trace_len):
     """Eq. 12 at a terminal move: every open cycle's target is its reward sum (plus, with the
     authors' goal bootstrap, γ max Q at the state after the robot's own last move)."""
-    for j in range(pend.row.shape[0]):
+    n = pend.row.shape[0]
+    for j in range(n):
         if pend.row[j] < 0:
             continue
         target = pend.ret[j]
-        if outcome == GOAL and p.goal_bootstrap and pend.after_row[j] >= 0:
-            target += p.gamma * row_max(q, j, pend.after_row[j], ALL_ACTIONS)
+        if outcome == GOAL and p.goal_bootstrap and pend.after_code[j] >= 0:
+            target += p.gamma * after_value(q, keys, rowmap, p.variant, j, pend.after_code[j], n)
         td_update(q, j, pend.row[j], pend.action[j], target, p, trace_pair, trace_e, trace_len)
 
 
@@ -383,7 +394,7 @@ def train_episode(lay, disc_index, start, p, episode, rng, arrays, pend, buffers
     copy_vertices(start, verts)
     code = encode_state(verts, lay, disc_index)
     pend.row[:] = -1
-    pend.after_row[:] = -1
+    pend.after_code[:] = -1
     trace_len[:] = 0
     mark_tip(verts, lay, arrays.tip_seen, arrays.counters)
     for t in range(lay.max_cycles * n):
@@ -446,19 +457,18 @@ def train_episode(lay, disc_index, start, p, episode, rng, arrays, pend, buffers
             if outcome == GOAL:
                 note_goal(episode, arrays.counters)
                 mark_tip(new, lay, arrays.tip_seen, arrays.counters)
-                pend.after_row[i] = -1  # the mover's own move ended the episode
+                pend.after_code[i] = -1  # the mover's own move ended the episode
             if learn:
                 if variant == COMMUNICATION_FREE:
-                    close_cycles_at_end(outcome, q, pend, p, trace_pair, trace_e, trace_len)
+                    close_cycles_at_end(
+                        outcome, q, arrays.keys, arrays.rowmap, pend, p, trace_pair, trace_e,
+                        trace_len,
+                    )  # fmt: skip
                 else:
                     td_update(q, owner, row, action, reward, p, trace_pair, trace_e, trace_len)
             return
         if variant == COMMUNICATION_FREE:
-            if p.goal_bootstrap:
-                pend.after_row[i] = new_row(
-                    arrays.keys, arrays.rowmap, arrays.size, flags, p, new, next_code, i, lay,
-                    scratch,
-                )  # fmt: skip
+            pend.after_code[i] = next_code  # read by the goal bootstrap only
         else:  # one-step target with the next robot's max (the message, or the shared table)
             row_next = new_row(
                 arrays.keys, arrays.rowmap, arrays.size, flags, p, new, next_code, j, lay, scratch
