@@ -789,7 +789,7 @@ def _group_alive(pgid: int) -> list[int]:
 class Sweep:
     """``python -m drrql ARGS`` in its own process group; killed with it in any case."""
 
-    def __init__(self, args: list[str], cwd: Path) -> None:
+    def __init__(self, args: list[str], cwd: Path, *, sigint_ignored: bool = False) -> None:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "drrql", *args],
             cwd=cwd,
@@ -797,6 +797,10 @@ class Sweep:
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
+            # as a shell without job control starts a background job
+            preexec_fn=(lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+            if sigint_ignored
+            else None,
         )
 
     def signal(self, signum: int) -> None:
@@ -918,9 +922,11 @@ def test_kill_9_at_random_points_then_rerun_gives_identical_files(paper_straight
 
 
 @pytest.mark.slow
-def test_ctrl_c_in_train_for_real(tmp_path):
+@pytest.mark.parametrize("sigint_ignored", [False, True], ids=["foreground", "background-job"])
+def test_ctrl_c_in_train_for_real(tmp_path, sigint_ignored):
     out = tmp_path / "run"
-    train = Sweep(["train", "--episodes", "100000", "--out", str(out)], tmp_path)
+    args = ["train", "--episodes", "100000", "--out", str(out)]
+    train = Sweep(args, tmp_path, sigint_ignored=sigint_ignored)
     try:
         time.sleep(6)
         train.signal(signal.SIGINT)

@@ -9,7 +9,7 @@ for a bad argument, which :func:`main` prints as one line on stderr and turns in
 
 Exit statuses: 0 done, 1 an OS error, failed runs or a memory budget passed, 2 a bad argument (nothing was done),
 130 / 143 interrupted by SIGINT (Ctrl-C) / SIGTERM (what is kept is printed; a sweep resumes
-when the same command is run again).
+when the same command is run again). SIGINT interrupts even a command started with it ignored.
 
 matplotlib, the learners' kernels and Ray are imported inside the command functions that use
 them; ``drrql --help`` loads numpy and numba (through the task's rules) and nothing heavier.
@@ -90,8 +90,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{PROG}: error: a command is required (see '{PROG} --help')", file=sys.stderr)
         return 2
     where = f"{PROG} {args.command}"
-    old_term = None
+    old_int = old_term = None
     if threading.current_thread() is threading.main_thread():
+        # Ctrl-C stops the command even when it was started with SIGINT ignored (as a shell
+        # starts a background job), so that the exit statuses above hold
+        old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
         old_term = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return int(func(args) or 0)
@@ -113,6 +116,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     finally:
         if old_term is not None:
+            signal.signal(signal.SIGINT, old_int)
             signal.signal(signal.SIGTERM, old_term)
 
 
