@@ -413,7 +413,8 @@ def check_cli(items: list[str], tmp_path, monkeypatch, capsys) -> None:
             try:
                 RunConfig.from_overrides(parsed)
             except ConfigError as err:
-                assert err.field in task_fields() + learner_fields() or err.field in parsed
+                field = err.field.split("[")[0]  # start[2]: the third robot's start
+                assert field in task_fields() + learner_fields() or field in parsed
         args = ["train", "--out", str(tmp_path / "run"), "--no-progress", "--", *items]
         try:
             code = main(args)
