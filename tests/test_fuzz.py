@@ -17,7 +17,7 @@ import time
 from collections.abc import Iterator
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from drrql import ConfigError, HoseTask
@@ -413,8 +413,9 @@ def check_cli(items: list[str], tmp_path, monkeypatch, capsys) -> None:
             try:
                 RunConfig.from_overrides(parsed)
             except ConfigError as err:
-                field = err.field.split("[")[0]  # start[2]: the third robot's start
-                assert field in task_fields() + learner_fields() or field in parsed
+                known = task_fields() + learner_fields()
+                element_of = err.field.split("[")[0]  # start[2]: the third robot's start
+                assert err.field in known or err.field in parsed or element_of in known
         args = ["train", "--out", str(tmp_path / "run"), "--no-progress", "--", *items]
         try:
             code = main(args)
@@ -429,6 +430,8 @@ def check_cli(items: list[str], tmp_path, monkeypatch, capsys) -> None:
 
 @FAST
 @given(items=OVERRIDE_ITEMS)
+@example(items=["start=(0,0)"])  # found by the long run: the error names start[0]
+@example(items=["[="])  # … and a key that is no field
 def test_cli_overrides_work_or_name_the_field(items, tmp_path_factory, monkeypatch, capsys):
     import drrql.protocol
 
