@@ -27,6 +27,7 @@ from numba import njit
 from drrql.config import RunConfig
 from drrql.constants import GOAL, N_ACTIONS, OK
 from drrql.learners.plus.values import node_values, slip_estimate
+from drrql.limits import contract_slips
 from drrql.protocol import train
 from drrql.rules import copy_vertices, encode_state, joint_move_into, slip_action
 from drrql.tables import find_row
@@ -57,25 +58,13 @@ def _step_values(verts, lay, disc_index, p, a, values, executed, new):
 def lookahead_episode(lay, disc_index, start, p, a, max_steps, rng):
     """One episode of the lookahead joint policy: (outcome, joint steps)."""
     n = lay.n_robots
-    n_joint = N_ACTIONS**n
     verts, new = start.copy(), np.empty_like(start)
     executed = np.empty(n, dtype=np.int64)
-    values = np.empty(n_joint)
+    values = np.empty(N_ACTIONS**n)
     for step in range(max_steps):
         _step_values(verts, lay, disc_index, p, a, values, executed, new)
-        best, top = 0, -np.inf
-        for c in range(n_joint):
-            expected = 0.0
-            for e in range(n_joint):
-                prob, xc, xe = 1.0, c, e
-                for _ in range(n):
-                    same = xc % N_ACTIONS == xe % N_ACTIONS
-                    prob *= (1.0 - lay.slip) * same + lay.slip / N_ACTIONS
-                    xc //= N_ACTIONS
-                    xe //= N_ACTIONS
-                expected += prob * values[e]
-            if expected > top:
-                top, best = expected, c
+        contract_slips(values, n, 1.0 - lay.slip, lay.slip / N_ACTIONS)  # Σ_E P(E | A) W(E)
+        best = np.argmax(values)  # the first maximum: ties to the lowest joint action
         for r in range(n):
             executed[r] = slip_action(best % N_ACTIONS, lay, rng)
             best //= N_ACTIONS

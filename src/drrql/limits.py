@@ -333,7 +333,7 @@ def _backup_round_robin_serial(succ, lo, hi, prev, cur, p):
 
 
 @njit(cache=True, inline="always")
-def _contract(w, n_robots, keep, spread):
+def contract_slips(w, n_robots, keep, spread):
     """Apply the slip matrix keep · I + spread · J along each robot's axis of w (robot r has
     stride 5^r), in place: w[j] becomes Σ_b P(b | j) u_b for commanded joint action j."""
     size = w.shape[0]
@@ -359,7 +359,7 @@ def _backup_joint_range(succ, lo, hi, prev, cur, n_robots, keep, spread, w):
         base = np.int64(i) * n_moves
         for m in range(n_moves):
             w[m] = _value(succ[base + m], prev)
-        _contract(w, n_robots, keep, spread)
+        contract_slips(w, n_robots, keep, spread)
         best = 0.0
         for m in range(n_moves):
             best = max(best, w[m])
@@ -556,7 +556,7 @@ def _solve(task: HoseTask, reach: _Reachable, eval_cycles: int, slip: float) -> 
             name = ACTION_NAMES[first]
     else:
         w = u.copy()
-        _contract(w, n, 1.0 - slip, slip / N_ACTIONS)
+        contract_slips(w, n, 1.0 - slip, slip / N_ACTIONS)
         if probability > 0.0:
             j = int(np.argmax(w))
             first = tuple(int(j // N_ACTIONS**r % N_ACTIONS) for r in range(n))
