@@ -11,8 +11,10 @@ from drrql import HoseTask
 from drrql.config import LearnerConfig, RunConfig
 from drrql.constants import NONE
 from drrql.explore import epsilon_greedy, greedy, softmax
+from drrql.learners.base import TRAIN_GOALS
 from drrql.learners.round_robin import RoundRobinLearner
 from drrql.search import fewest_round_robin_moves
+from drrql.tables import find_or_insert
 from drrql.vetoes import module_keys
 
 # Two robots in a line; everybody always goes up (ε = 0, greedy, ties to the lowest action = up):
@@ -88,6 +90,33 @@ def test_authors_code_departures_by_hand():
     stretch, _, bounds = module_keys(verts, 0, 0, lay, di, agent.vetoes.base)
     assert agent.vetoes.fails[0, stretch, 0] == 1
     assert agent.vetoes.fails[0, bounds, 0] == 0
+
+
+# The same two robots with the goal at (2, 2): robot 2's move at t3 (S3 -> S4) reaches it.
+GOAL_TASK = HoseTask(half_width=3, start=S0, goal=(2, 2), max_segment=2.5)
+
+
+@pytest.mark.parametrize("bootstrap", [True, False])
+@pytest.mark.parametrize("row_at_s3", [True, False])
+def test_goal_bootstrap_target_by_hand(bootstrap, row_at_s3):
+    """authors-code's goal bootstrap: robot 1's last window (opened at S2) closes at the goal
+    with r2 + γ r3 + γ max_a Q_1(S3), S3 the state after its own last move, looked up (0 when it
+    has no row there, and no row is created); robot 2, whose move reached the goal, uses r3
+    alone. α = 0.1, γ = 0.9, R_goal = 10; max_a Q_1(S3) = 2 where a row is planted."""
+    cfg = LearnerConfig(learner="drrql", goal_bootstrap=bootstrap, **GREEDY_UP)
+    agent = RoundRobinLearner(GOAL_TASK, cfg)
+    table = agent.table
+    if row_at_s3:
+        table.reserve(1)
+        row, _ = find_or_insert(table.keys, table.rowmap, table.size, 0, GOAL_TASK.encode(S3))
+        table["q"][0, row] = [0.5, 2.0, -1.0, 0.0, 0.0]
+    agent.train(0, 1, np.random.default_rng(0))
+    assert agent.counters[TRAIN_GOALS] == 1
+    bootstrap_term = 0.9 * 2.0 if bootstrap and row_at_s3 else 0.0
+    assert agent.q_values(0, S2)[0] == pytest.approx(0.1 * (0.9 * 10.0 + bootstrap_term))
+    assert agent.q_values(1, S3)[0] == pytest.approx(0.1 * 10.0)
+    assert agent.q_values(0, S0)[0] == 0.0 and agent.q_values(1, S1)[0] == 0.0
+    assert agent.visited_states() == 4 + row_at_s3  # S0, S2 (robot 1) and S1, S3 (robot 2)
 
 
 # ------------------------------------------------------------------ value iteration
