@@ -263,6 +263,16 @@ def test_result_is_json_friendly_and_cli_runs(capsys):
     assert out["slip_0.1"]["probability"] == 0.0  # the tip is 11 cells from the goal
 
 
+def test_cli_refuses_joint_over_the_budget_before_any_work(capsys):
+    """The paper's task in joint mode needs about 14.5 GB (every code reachable): refused at once
+    with the default 4 GiB, naming the budget and the way out, exit 2."""
+    assert main(["--mode", "joint", "--slip", "0.1"]) == 2
+    err = capsys.readouterr().err
+    assert "memory_budget" in err and "round_robin" in err
+    assert main(["--mode", "joint", "--memory-budget-gb", "0"]) == 2
+    assert "memory_budget" in capsys.readouterr().err
+
+
 # --------------------------------------------------------------------------- the paper's task
 
 

@@ -25,8 +25,10 @@ Joint (``mode="joint"``). A node is a state code; at each step all N robots comm
 each slips independently; the move is :func:`drrql.rules.joint_move_into` and the horizon is
 eval_cycles joint steps. The 5^N executed outcomes are contracted with the per-robot slip matrix
 (1 − p) I + (p/5) J one robot at a time (N · 5^{N+1} operations instead of 25^N), then maximized
-over the 5^N commanded joint actions. Only small tasks: at most :data:`MAX_JOINT_ROBOTS` robots,
-and the worst case (every state code reachable) must fit the memory budget.
+over the 5^N commanded joint actions. At most :data:`MAX_JOINT_ROBOTS` robots, and the worst case
+(every state code reachable) must fit the memory budget: the paper's task needs about 14.5 GB
+(``python -m drrql.limits --mode joint --memory-budget-gb 16``: 98.49 % at slip 0.05, 93.23 % at
+0.1, 37 min on 2 cores).
 
 Reachable nodes are found by breadth-first search with the rules kernel (nothing here decides a
 move's outcome), their successors stored as int32, renumbered into one block per turn so that each
@@ -40,6 +42,7 @@ from __future__ import annotations
 import argparse
 import json
 import numbers
+import sys
 import time
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -185,15 +188,15 @@ def _resized(buf, n, size):
 
 @njit(cache=True)
 def _reach(start_key, rr, joint, n_moves, lay, disc, disc_index, dense, index, hkeys, hvals,
-           max_nodes, horizon, batch, n_chunks):  # fmt: skip
+           max_nodes, cap, horizon, batch, n_chunks):  # fmt: skip
     """Breadth-first search of every node within ``horizon`` − 1 moves of the start.
 
     Returns (status, count, succ, layer_start, n_layers, cut, hkeys, hvals): nodes are numbered
     0 … count − 1 in BFS order (the start is 0), layer d holds nodes layer_start[d] …
-    layer_start[d + 1] − 1, ``succ[i · n_moves + m]`` is the child of node i under executed move m
-    (an index, _GOAL, _FAIL or _CUT). status 0: done; 2: more than ``max_nodes`` nodes.
+    layer_start[d + 1] − 1, ``succ[i · n_moves + m]`` (i < count) is the child of node i under
+    executed move m (an index, _GOAL, _FAIL or _CUT). status 0: done; 2: more than ``max_nodes``
+    nodes. ``cap``: the nodes the successor buffer holds at first; it doubles when full.
     """
-    cap = 1024
     node_keys = np.empty(cap, dtype=np.int64)
     succ = np.empty(cap * n_moves, dtype=np.int32)
     layer_start = np.empty(64, dtype=np.int64)
@@ -256,7 +259,7 @@ def _reach(start_key, rr, joint, n_moves, lay, disc, disc_index, dense, index, h
         layer_start[n_layers] = count
         lo, hi = hi, count
         depth += 1
-    return 0, count, succ[: count * n_moves].copy(), layer_start[: n_layers + 1].copy(), n_layers, cut, hkeys, hvals  # fmt: skip
+    return 0, count, succ, layer_start[: n_layers + 1].copy(), n_layers, cut, hkeys, hvals
 
 
 @njit(cache=True, parallel=True)
@@ -469,8 +472,11 @@ def _reachable(
     if n_keys >= 2**63:
         raise ValueError(f"task: {n_keys} {mode} nodes do not fit 64-bit keys")
     # Bytes per stored node, at the largest phase: BFS (key, successors), renumbering (two
-    # successor arrays and the map), iteration (successors, two float64 values).
-    per_node = max(8 + 4 * n_moves, 8 * n_moves + 4, 4 * n_moves + 16)
+    # successor arrays and the map; only with several turns), iteration (successors, two float64
+    # values).
+    per_node = max(8 + 4 * n_moves, 4 * n_moves + 16)
+    if rr and n > 1:
+        per_node = max(per_node, 8 * n_moves + 4)
     if dense is None:
         dense = 4 * n_keys <= min(DENSE_LIMIT_BYTES, memory_budget // 4)
     index_bytes = 4 * n_keys if dense else 0
@@ -499,10 +505,16 @@ def _reachable(
     start_key = int(rules.encode_state(task.start_vertices, lay, disc_index)) * (n if rr else 1)
     batch = max(256, (1 << 20) // n_moves)
     n_chunks = 8 * numba.get_num_threads()
+    # Joint mode reserves the successors of every node the budget allows at once: the pages are
+    # only committed when written, and growing by doubling would hold the old and the new buffer
+    # together (2.5 kB per node at N = 4). Round-robin nodes start small and grow.
+    cap = min(max_nodes, n_keys) if not rr else 1024
     status, count, succ, layer_start, n_layers, cut, hkeys, hvals = _reach(
         start_key, rr, joint, n_moves, lay, disc, disc_index, dense, index, hkeys, hvals,
-        max_nodes, horizon, batch, n_chunks,
+        max_nodes, cap, horizon, batch, n_chunks,
     )  # fmt: skip
+    # A view of the reserved buffer (joint), or a copy without the growth's slack (round-robin).
+    succ = succ[: count * n_moves] if not rr else succ[: count * n_moves].copy()
     if status == 2:
         raise MemoryBudgetError(
             f"memory_budget: more than {max_nodes} {mode} nodes are reachable "
@@ -642,9 +654,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--eval-cycles", type=int, default=120)
     parser.add_argument("--no-crossing", action="store_true", help="the authors' code's rules")
     parser.add_argument("--no-curve", action="store_true", help="omit by_cycle")
+    parser.add_argument("--mode", choices=MODES, default="round_robin")
+    parser.add_argument(
+        "--memory-budget-gb",
+        type=float,
+        default=DEFAULT_MEMORY_BUDGET / 2**30,
+        help="GiB the nodes, successors and values may take (joint on the paper's task: 16)",
+    )
     args = parser.parse_args(argv)
     task = HoseTask(check_crossing=not args.no_crossing)
-    results = success_limits(task, args.slip, args.eval_cycles)
+    budget = int(args.memory_budget_gb * 2**30)
+    try:
+        results = success_limits(
+            task, args.slip, args.eval_cycles, mode=args.mode, memory_budget=budget
+        )
+    except (ValueError, MemoryBudgetError) as exc:
+        print(f"python -m drrql.limits: error: {exc}", file=sys.stderr)
+        return 2
     out: dict[str, Any] = {}
     for result in results:
         entry = {"task": repr(task.replace(slip=result.slip)), **result.to_dict(not args.no_curve)}
