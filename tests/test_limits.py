@@ -264,7 +264,7 @@ def test_result_is_json_friendly_and_cli_runs(capsys):
 
 
 def test_cli_refuses_joint_over_the_budget_before_any_work(capsys):
-    """The paper's task in joint mode needs about 14.5 GB (every code reachable): refused at once
+    """The paper's task in joint mode needs 13.5 GiB (every code reachable): refused at once
     with the default 4 GiB, naming the budget and the way out, exit 2."""
     assert main(["--mode", "joint", "--slip", "0.1"]) == 2
     err = capsys.readouterr().err

@@ -26,7 +26,7 @@ each slips independently; the move is :func:`drrql.rules.joint_move_into` and th
 eval_cycles joint steps. The 5^N executed outcomes are contracted with the per-robot slip matrix
 (1 − p) I + (p/5) J one robot at a time (N · 5^{N+1} operations instead of 25^N), then maximized
 over the 5^N commanded joint actions. At most :data:`MAX_JOINT_ROBOTS` robots, and the worst case
-(every state code reachable) must fit the memory budget: the paper's task needs about 14.5 GB
+(every state code reachable) must fit the memory budget: the paper's task needs 13.5 GiB
 (``python -m drrql.limits --mode joint --memory-budget-gb 16``: 98.49 % at slip 0.05, 93.23 % at
 0.1, 37 min on 2 cores).
 
@@ -482,11 +482,13 @@ def _reachable(
     index_bytes = 4 * n_keys if dense else 0
     if not dense:
         per_node += 48  # hash keys (int64) and values (int32) at load 1/4 … 1/2
-    if not rr and task.n_states * per_node > memory_budget:
+    if not rr and task.n_states * per_node + index_bytes > memory_budget:
         raise MemoryBudgetError(
             f"mode: 'joint' on this task could need {task.n_states} states × {per_node} bytes "
-            f"= {task.n_states * per_node / 2**30:.1f} GiB, over the memory_budget of "
-            f"{memory_budget / 2**30:.2f} GiB; use mode='round_robin' or a smaller task"
+            f"+ {index_bytes} bytes of index = "
+            f"{(task.n_states * per_node + index_bytes) / 2**30:.2f} GiB, over the memory_budget "
+            f"of {memory_budget / 2**30:.2f} GiB; raise memory_budget, or use mode='round_robin' "
+            "or a smaller task"
         )
     max_nodes = min((memory_budget - index_bytes) // per_node, 2**31 - 1)
     if max_nodes < 1:
