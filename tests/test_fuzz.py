@@ -432,6 +432,7 @@ def check_cli(items: list[str], tmp_path, monkeypatch, capsys) -> None:
 @given(items=OVERRIDE_ITEMS)
 @example(items=["start=(0,0)"])  # found by the long run: the error names start[0]
 @example(items=["[="])  # … and a key that is no field
+@example(items=["a\nb=1"])  # … and one with a line break: quoted, the message stays one line
 def test_cli_overrides_work_or_name_the_field(items, tmp_path_factory, monkeypatch, capsys):
     import drrql.protocol
 

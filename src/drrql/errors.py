@@ -3,12 +3,18 @@
 from __future__ import annotations
 
 
+def shown_name(name: str) -> str:
+    """A field or key as an error message shows it: as given, or quoted with its escapes when it
+    holds a line break or another unprintable character (the message stays one line)."""
+    return name if name.isprintable() else repr(name)
+
+
 class ConfigError(ValueError):
     """An invalid configuration value; ``field`` names the offending field or key."""
 
     def __init__(self, field: str, message: str) -> None:
         self.field = field
-        super().__init__(f"{field}: {message}")
+        super().__init__(f"{shown_name(field)}: {message}")
 
 
 class CheckpointError(ValueError):

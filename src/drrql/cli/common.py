@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from ..constants import ACTION_NAMES, N_ACTIONS
-from ..errors import ConfigError
+from ..errors import ConfigError, shown_name
 
 PROG = "drrql"
 
@@ -49,7 +49,9 @@ def parse_sets(items: Sequence[str] | None) -> dict[str, Any]:
         if not sep or not name:
             raise CliError(f"--set: {item!r} is not allowed; expected field=value")
         if name not in allowed:
-            raise CliError(f"--set {name}: unknown field; allowed: {', '.join(allowed)}")
+            raise CliError(
+                f"--set {shown_name(name)}: unknown field; allowed: {', '.join(allowed)}"
+            )
         out[name] = parse_value(value.strip())
     return out
 
