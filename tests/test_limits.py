@@ -265,8 +265,9 @@ def test_result_is_json_friendly_and_cli_runs(capsys):
 
 def test_cli_refuses_joint_over_the_budget_before_any_work(capsys):
     """The paper's task in joint mode needs 13.5 GiB (every code reachable): refused at once
-    with the default 4 GiB, naming the budget and the way out, exit 2."""
-    assert main(["--mode", "joint", "--slip", "0.1"]) == 2
+    with the default 4 GiB, naming the budget and the way out, exit 1 (a budget passed); a bad
+    budget is a bad argument, exit 2."""
+    assert main(["--mode", "joint", "--slip", "0.1"]) == 1
     err = capsys.readouterr().err
     assert "memory_budget" in err and "round_robin" in err
     assert main(["--mode", "joint", "--memory-budget-gb", "0"]) == 2

@@ -507,10 +507,10 @@ def _reachable(
     start_key = int(rules.encode_state(task.start_vertices, lay, disc_index)) * (n if rr else 1)
     batch = max(256, (1 << 20) // n_moves)
     n_chunks = 8 * numba.get_num_threads()
-    # Joint mode reserves the successors of every node the budget allows at once: the pages are
-    # only committed when written, and growing by doubling would hold the old and the new buffer
-    # together (2.5 kB per node at N = 4). Round-robin nodes start small and grow.
-    cap = min(max_nodes, n_keys) if not rr else 1024
+    # Joint mode reserves the successors of every state code at once (the check above proved they
+    # fit): the pages are only committed when written, and growing by doubling would hold the old
+    # and the new buffer together (2.5 kB per node at N = 4). Round-robin nodes start small.
+    cap = n_keys if not rr else 1024
     status, count, succ, layer_start, n_layers, cut, hkeys, hvals = _reach(
         start_key, rr, joint, n_moves, lay, disc, disc_index, dense, index, hkeys, hvals,
         max_nodes, cap, horizon, batch, n_chunks,
@@ -670,9 +670,9 @@ def main(argv: list[str] | None = None) -> int:
         results = success_limits(
             task, args.slip, args.eval_cycles, mode=args.mode, memory_budget=budget
         )
-    except (ValueError, MemoryBudgetError) as exc:
+    except (ValueError, MemoryBudgetError) as exc:  # exit 2 / 1, as drrql's own commands
         print(f"python -m drrql.limits: error: {exc}", file=sys.stderr)
-        return 2
+        return 1 if isinstance(exc, MemoryBudgetError) else 2
     out: dict[str, Any] = {}
     for result in results:
         entry = {"task": repr(task.replace(slip=result.slip)), **result.to_dict(not args.no_curve)}
