@@ -243,6 +243,8 @@ def test_fields_are_validated():
         ("plan_budget", -1),
         ("plan_gamma", 1.5),
         ("caution", 2.0),
+        ("imagine_depth", 0),
+        ("imagine_depth", 5),
     ):
         with pytest.raises(ConfigError, match=field):
             LearnerConfig(learner="drrql-plus", **{field: value})
@@ -394,13 +396,15 @@ def test_imagined_rows_come_after_goal_and_slip_and_agree_with_the_rules():
         a = agent.arrays()
         return sum(int((a.real[i, : a.size[i]] == 0).sum()) for i in range(len(a.size)))
 
-    agent = _trained(small(0.1))
+    agent = _trained(small(0.1))  # imagine_depth 3, the default
     assert (agent.goal_cell >= 0).all() and agent.veto_noisy.all()
-    assert imagined_rows(agent) > 0
-    _known_entries_agree_with_the_rules(agent, small(0.1))  # imagine_depth 2: leaves included
-    shallow = _trained(small(0.1), imagine_depth=1)
-    assert 0 < imagined_rows(shallow) < imagined_rows(agent)
-    _known_entries_agree_with_the_rules(shallow, small(0.1))
+    _known_entries_agree_with_the_rules(agent, small(0.1))  # every depth's rows included
+    counts = [imagined_rows(_trained(small(0.1), imagine_depth=d)) for d in (1, 2)]
+    counts += [imagined_rows(agent)]
+    deepest = _trained(small(0.1), imagine_depth=4)
+    _known_entries_agree_with_the_rules(deepest, small(0.1))
+    counts += [imagined_rows(deepest)]
+    assert 0 < counts[0] < counts[1] < counts[2] < counts[3]  # each depth reaches further
     assert imagined_rows(_trained(small(0.1), imagine=False)) == 0
     quiet = _trained(small(0.0))
     assert (quiet.goal_cell >= 0).all() and imagined_rows(quiet) == 0

@@ -120,9 +120,10 @@ class LearnerConfig:
     proven safe by its veto modules and leads to a node it has no row for, it creates that row
     (imagined: its entries filled the same way), so that the sweeps value routes no real move
     has taken yet — the routes back from where a slip pushed the hose."""
-    imagine_depth: int = 2
+    imagine_depth: int = 3
     """drrql-plus with ``imagine``: how many proven moves beyond a real node imagined rows reach
-    (1: the nodes one move off; 2: those too, and the nodes one proven move off them)."""
+    (1: the nodes one move off; 2: those too, and the nodes one proven move off them; and so on,
+    up to 4)."""
     memory_budget_gb: float = 4.0
     """drrql-plus: the most GiB its arrays may hold (allocated capacity included). Training
     stops with a MemoryBudgetError naming this field before a growth would pass it, so a task
@@ -282,7 +283,7 @@ MAX_TEMPERATURE = 1e6
 INTEGER_BOUNDS = (
     ("max_traces", 1, 1_000_000),
     ("plan_budget", 0, 100_000),
-    ("imagine_depth", 1, 2),
+    ("imagine_depth", 1, 4),
     ("episodes", 1, 1_000_000_000),
     ("eval_start", 1, 1_000_000_000),
     ("eval_every", 1, 1_000_000_000),

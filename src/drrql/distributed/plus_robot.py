@@ -78,7 +78,9 @@ class PlusRobot(Robot):
     def start_training_episode(self) -> None:
         """Room for the episode's rows, then robot i at the start node: its tip count and row."""
         task, learner = self.task, self.learner
-        headroom = row_headroom(task.max_cycles, self.n, self.p.imagine, self.p.imagine_depth)
+        headroom = row_headroom(
+            task.max_cycles, self.n, task.slip, self.p.imagine, self.p.imagine_depth
+        )
         learner.reserve(headroom, self.episode)
         self.arrays = learner.arrays()
         self.touched = np.full(task.max_cycles * self.n, -1, dtype=np.int64)

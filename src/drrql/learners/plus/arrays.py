@@ -34,7 +34,7 @@ class PlusParams(NamedTuple):
     plan_gamma: float  # γ_p per local move
     fear_slips: bool  # after the goal, Q^x's slip term: an unproven unseen move is a violation
     imagine: bool  # create the rows that a proven-safe move of a real node leads to
-    imagine_depth: int  # … and (2) one proven move further from those
+    imagine_depth: int  # … and the rows up to this many proven moves from a real node
     plan: int
     budget: int  # nodes swept, or entries replayed, between two turns of a robot
     threshold: float  # smallest priority that is queued
@@ -102,13 +102,15 @@ class PlusArrays(NamedTuple):
 
 
 @njit(cache=True)
-def row_headroom(max_cycles: int, n_robots: int, imagine: bool, depth: int) -> int:
+def row_headroom(max_cycles: int, n_robots: int, slip: float, imagine: bool, depth: int) -> int:
     """The most rows one training episode adds to a robot's table: one per local move, and with
-    ``imagine`` up to one per action of each node it sees (``depth`` 2: and per action of each
-    of those)."""
+    ``imagine`` up to 5 + 5² + … + 5^depth per node it sees (each proven move of each imagined
+    row, ``depth`` moves deep). Without noise (``slip`` 0) no robot ever sees its action slip,
+    so none imagines: the room is not kept (at depth 3 it would be 156 rows per move)."""
     per_move = 1
-    if imagine:
-        per_move += N_ACTIONS if depth < 2 else N_ACTIONS + N_ACTIONS**2
+    if imagine and slip > 0.0:
+        for k in range(1, depth + 1):
+            per_move += N_ACTIONS**k
     return (max_cycles * n_robots + 2) * per_move
 
 

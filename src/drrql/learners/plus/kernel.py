@@ -55,8 +55,8 @@ action whose every veto pair the mover's modules have seen succeed breaks nothin
 entry is filled without executing it: the mover's cell moves by the action's displacement, to a
 node the robot has a row for (or onto the goal cell it saw). With ``imagine``, once the robot
 has seen the goal and its own action slip, such a move from a node a real move reached creates
-the row of the node it leads to (imagined: it imagines no further), so that the sweeps value the
-routes one move off the real ones, where slips push the hose.
+the row of the node it leads to (imagined), and so on for ``imagine_depth`` proven moves, so
+that the sweeps value the routes a few moves off the real ones, where slips push the hose.
 
 **Vetoes**: MSAV's modules fed by the robot's own moves (commanded action) with the confidence
 rule of :mod:`drrql.vetoes`: the first failure vetoes until the robot has seen its action slip, a
@@ -274,20 +274,23 @@ def imagine_leaf(a, i, code, turn, p, lay, disc_index):
 
 
 @njit(cache=True)
-def imagine_row(a, i, code, turn, p, lay, disc_index):
-    """:func:`imagine_leaf`; with ``imagine_depth`` 2, also the rows one proven move further
-    (leaves: they imagine no further)."""
+def imagine_row(a, i, code, turn, depth, p, lay, disc_index):
+    """:func:`imagine_leaf`; with ``depth`` > 1, also, for each of its proven moves to a node
+    without a row, that node's rows to ``depth`` − 1 (``imagine_depth`` proven moves in all)."""
     row = imagine_leaf(a, i, code, turn, p, lay, disc_index)
-    if p.imagine_depth < 2:
-        return
+    if depth < 2:
+        return row
     filled = False
     for b in range(N_ACTIONS):
         if infer_entry(a, i, row, b, lay, disc_index) == NO_ROW:
             nxt = displaced_code(a, a.code[i, row], a.turn[i, row], b)
-            imagine_leaf(a, i, nxt, (a.turn[i, row] + 1) % lay.n_robots, p, lay, disc_index)
+            imagine_row(
+                a, i, nxt, (a.turn[i, row] + 1) % lay.n_robots, depth - 1, p, lay, disc_index
+            )
             filled |= infer_entry(a, i, row, b, lay, disc_index) == FILLED
     if filled:
         refresh_row(a, i, row, p, slip_estimate(a, i), lay)
+    return row
 
 
 @njit(cache=True)
@@ -303,7 +306,7 @@ def infer_row(a, i, row, p, lay, disc_index):
         if result == NO_ROW and p.imagine and imagining(a, i) and a.real[i, row]:
             turn = a.turn[i, row]
             code = displaced_code(a, a.code[i, row], turn, b)
-            imagine_row(a, i, code, (turn + 1) % lay.n_robots, p, lay, disc_index)
+            imagine_row(a, i, code, (turn + 1) % lay.n_robots, p.imagine_depth, p, lay, disc_index)
             result = infer_entry(a, i, row, b, lay, disc_index)
         filled |= result == FILLED
     if filled:
@@ -580,7 +583,7 @@ def train_episodes(lay, disc_index, start, p, first_episode, last_episode, rng, 
     read of a field of ``a``, a tuple of 38 arrays, would otherwise cost two atomic operations —
     most of a move's time (measured on 300 episodes at slip 0.1: 324 → 44 µs per move).
     """
-    headroom = row_headroom(lay.max_cycles, lay.n_robots, p.imagine, p.imagine_depth)
+    headroom = row_headroom(lay.max_cycles, lay.n_robots, lay.slip, p.imagine, p.imagine_depth)
     edge_headroom = EDGES_PER_MOVE * headroom
     row_capacity = min(a.q.shape[1], a.keys.shape[1] // 2)
     edge_capacity = a.edge_row.shape[1]

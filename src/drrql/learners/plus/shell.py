@@ -186,7 +186,11 @@ class PlusLearner(TrainingRecord):
         """Run training episodes first_episode … last_episode − 1 in the kernel."""
         task = self.task
         headroom = row_headroom(
-            task.max_cycles, task.n_robots, self.params.imagine, self.params.imagine_depth
+            task.max_cycles,
+            task.n_robots,
+            task.slip,
+            self.params.imagine,
+            self.params.imagine_depth,
         )
         episode = first_episode
         buffers = new_buffers(task.start_vertices, task.max_cycles)
