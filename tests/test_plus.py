@@ -15,6 +15,7 @@ from drrql.config import LearnerConfig, RunConfig
 from drrql.constants import DOWN, LEFT, NONE, RIGHT, UP
 from drrql.errors import ConfigError, MemoryBudgetError, TrainingStoppedError
 from drrql.learners.plus import PlusLearner
+from drrql.learners.plus import arrays as plus_arrays
 from drrql.learners.plus import kernel as plus_kernel
 from drrql.learners.plus import values as plus_values
 from drrql.protocol import train
@@ -408,6 +409,17 @@ def test_imagined_rows_come_after_goal_and_slip_and_agree_with_the_rules():
     assert imagined_rows(_trained(small(0.1), imagine=False)) == 0
     quiet = _trained(small(0.0))
     assert (quiet.goal_cell >= 0).all() and imagined_rows(quiet) == 0
+
+
+def test_room_for_imagined_rows_is_kept_only_under_noise():
+    """Each training episode reserves room for its rows: one per local move (400 cycles of 4
+    robots, plus 2), and under noise 5 + 25 + 125 more per move for the rows imagined three
+    proven moves deep. Without noise no robot sees its action slip, so none imagines."""
+    moves = 400 * 4 + 2
+    assert plus_arrays.row_headroom(400, 4, 0.0, True, 3) == moves
+    assert plus_arrays.row_headroom(400, 4, 0.1, True, 3) == moves * 156
+    assert plus_arrays.row_headroom(400, 4, 0.1, True, 1) == moves * 6
+    assert plus_arrays.row_headroom(400, 4, 0.1, False, 3) == moves
 
 
 def test_fear_slips_values_an_unproven_slip_as_a_violation():
