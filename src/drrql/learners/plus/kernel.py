@@ -279,7 +279,7 @@ def imagine_row(a, i, code, turn, depth, p, lay, disc_index):
     without a row, that node's rows to ``depth`` − 1 (``imagine_depth`` proven moves in all)."""
     row = imagine_leaf(a, i, code, turn, p, lay, disc_index)
     if depth < 2:
-        return row
+        return
     filled = False
     for b in range(N_ACTIONS):
         if infer_entry(a, i, row, b, lay, disc_index) == NO_ROW:
@@ -290,7 +290,6 @@ def imagine_row(a, i, code, turn, depth, p, lay, disc_index):
             filled |= infer_entry(a, i, row, b, lay, disc_index) == FILLED
     if filled:
         refresh_row(a, i, row, p, slip_estimate(a, i), lay)
-    return row
 
 
 @njit(cache=True)
