@@ -246,6 +246,8 @@ def test_fields_are_validated():
         ("caution", 2.0),
         ("imagine_depth", 0),
         ("imagine_depth", 5),
+        ("joint_lookahead", -1),
+        ("joint_lookahead", 4),
     ):
         with pytest.raises(ConfigError, match=field):
             LearnerConfig(learner="drrql-plus", **{field: value})
@@ -339,7 +341,7 @@ def _composed_at_start(task, setup, **fields):
     actions = np.empty(task.n_robots, dtype=np.int64)
     composed_actions_plus(
         task.layout, task.disc, task.disc_index, agent.params, task.encode(task.start), a,
-        actions, message_buffers(task),
+        actions, message_buffers(task), agent.lookahead(),
     )  # fmt: skip
     return actions.tolist()
 
@@ -377,12 +379,14 @@ def test_composed_under_noise_keeps_a_move_one_unlikely_slip_would_break():
     """Robot 1 slips 10 % of the time (p̂ = 1.25 · 8/100): in the predicted state where it
     stayed (probability 0.02), the tip's move onto (1, 0) is vetoed (a robot is there), in the
     likeliest one (robot 1 moved up, 0.92) it reaches the goal. The tip takes it: an action need
-    only be safe in the likeliest predicted state (docs/spec.md §6.4), not in every one."""
+    only be safe in the likeliest predicted state (docs/spec.md §6.4), not in every one. (Eq. 15's
+    choice: robot 1 would otherwise look ahead, as it has seen its action slip.)"""
 
     def slipping(a):
         a.slips[0] = (100, 8)
 
-    assert _composed_at_start(VACATE, slipping, simultaneous_safe=False) == [UP, LEFT]
+    chosen = _composed_at_start(VACATE, slipping, simultaneous_safe=False, joint_lookahead=0)
+    assert chosen == [UP, LEFT]
 
 
 def test_imagined_rows_come_after_goal_and_slip_and_agree_with_the_rules():

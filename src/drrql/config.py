@@ -124,6 +124,10 @@ class LearnerConfig:
     """drrql-plus with ``imagine``: how many proven moves beyond a real node imagined rows reach
     (1: the nodes one move off; 2: those too, and the nodes one proven move off them; and so on,
     up to 4)."""
+    joint_lookahead: int = 2
+    """drrql-plus's composed policy, once a robot has seen its own action slip: how many joint
+    steps ahead it values each joint command over its own model (0: Eq. 15's one-robot choice;
+    1 … 3; docs/spec.md §6.4)."""
     memory_budget_gb: float = 4.0
     """drrql-plus: the most GiB its arrays may hold (allocated capacity included). Training
     stops with a MemoryBudgetError naming this field before a growth would pass it, so a task
@@ -284,6 +288,7 @@ INTEGER_BOUNDS = (
     ("max_traces", 1, 1_000_000),
     ("plan_budget", 0, 100_000),
     ("imagine_depth", 1, 4),
+    ("joint_lookahead", 0, 3),
     ("episodes", 1, 1_000_000_000),
     ("eval_start", 1, 1_000_000_000),
     ("eval_every", 1, 1_000_000_000),

@@ -22,6 +22,7 @@ import numpy as np
 from ..constants import N_ACTIONS, OK
 from ..learners.plus.arrays import row_headroom
 from ..learners.plus.greedy import compose_robot_plus, greedy_plus
+from ..learners.plus.joint import lookahead_buffers
 from ..learners.plus.kernel import (
     forget_visits,
     learn_move,
@@ -69,9 +70,11 @@ class PlusRobot(Robot):
         size = self.buffers_size()
         out = (np.empty(size, dtype=np.int64), np.empty(size), np.empty(size, dtype=np.bool_))
         rows, safe = np.empty(1, dtype=np.int64), np.empty(1, dtype=np.int64)
+        memos, stack, scores = lookahead_buffers(self.n, p.joint_lookahead, 1)
         compose_robot_plus(
-            lay, self.disc, di, p, i, a, verts, message, 1, out, rows, safe, new, self.scratch
-        )
+            lay, self.disc, di, p, i, a, verts, np.int64(code), np.zeros(self.n, dtype=np.int64),
+            message, 1, out, rows, safe, new, self.scratch, (memos[i], stack, scores),
+        )  # fmt: skip
 
     # ------------------------------------------------------------------ training
 
@@ -81,6 +84,7 @@ class PlusRobot(Robot):
         headroom = row_headroom(
             task.max_cycles, self.n, task.slip, self.p.imagine, self.p.imagine_depth
         )
+        learner.models_changed()
         learner.reserve(headroom, self.episode)
         self.arrays = learner.arrays()
         self.touched = np.full(task.max_cycles * self.n, -1, dtype=np.int64)
@@ -137,11 +141,19 @@ class PlusRobot(Robot):
         return action, slip_action(action, self.lay, self.rng)
 
     def compose(
-        self, message: tuple[np.ndarray, ...], m: int, out: tuple[np.ndarray, ...]
+        self,
+        message: tuple[np.ndarray, ...],
+        m: int,
+        out: tuple[np.ndarray, ...],
+        commands: list[int],
     ) -> tuple[int, int]:
         rows = np.empty(max(m, 1), dtype=np.int64)
         safe = np.empty(max(m, 1), dtype=np.int64)
+        prefix = np.zeros(self.n, dtype=np.int64)
+        prefix[: len(commands)] = commands
+        memos, stack, scores = self.learner.lookahead()
         return compose_robot_plus(
             self.lay, self.disc, self.disc_index, self.p, self.index, self.arrays, self.verts,
-            message, m, out, rows, safe, np.empty_like(self.verts), self.scratch,
+            np.int64(self.code), prefix, message, m, out, rows, safe, np.empty_like(self.verts),
+            self.scratch, (memos[self.index], stack, scores),
         )  # fmt: skip

@@ -492,10 +492,10 @@ class Robot:
             size = self.buffers_size()
             if first:
                 message = (np.array([self.code]), np.ones(1), np.zeros(1, dtype=np.bool_))
-                m = 1
+                m, commands = 1, []
             else:
                 assert self.message is not None
-                codes, probs, terminal, _ = self.message
+                codes, probs, terminal, _, commands = self.message
                 message = (
                     np.array(codes, dtype=np.int64),
                     np.array(probs),
@@ -503,7 +503,7 @@ class Robot:
                 )
                 m = len(codes)
             out = (np.empty(size, dtype=np.int64), np.empty(size), np.empty(size, dtype=np.bool_))
-            action, m2 = self.compose(message, m, out)
+            action, m2 = self.compose(message, m, out, commands)
             assert self.rng is not None
             executed = int(rk.slip_action(action, self.lay, self.rng))
             self.moved = (-1, int(action), executed)
@@ -513,7 +513,13 @@ class Robot:
                 nxt = self.order[self.order.index(self.name) + 1]
                 baton = baton_of(self.rng.bit_generator.state)
                 self.rng = None
-                body = (out[0][:m2].tolist(), out[1][:m2].tolist(), out[2][:m2].tolist(), baton)
+                body = (
+                    out[0][:m2].tolist(),
+                    out[1][:m2].tolist(),
+                    out[2][:m2].tolist(),
+                    baton,
+                    [*commands, int(action)],
+                )
                 self.send(nxt, "compose", self.episode, self.t, body)
             return True
         if self.obs is None:
@@ -535,10 +541,15 @@ class Robot:
         return True
 
     def compose(
-        self, message: tuple[np.ndarray, ...], m: int, out: tuple[np.ndarray, ...]
+        self,
+        message: tuple[np.ndarray, ...],
+        m: int,
+        out: tuple[np.ndarray, ...],
+        commands: list[int],
     ) -> tuple[int, int]:
-        """My part of Eq. 15 on the received ``message`` (its first ``m`` entries): (my action,
-        the size of the message to send on, written into ``out``)."""
+        """My part of Eq. 15 on the received ``message`` (its first ``m`` entries; ``commands``:
+        my predecessors' actions, which the message also carries): (my action, the size of the
+        message to send on, written into ``out``)."""
         rows = np.empty(max(m, 1), dtype=np.int64)
         return compose_robot(
             self.lay, self.disc, self.disc_index, self.p, self.index, self.arrays, message, m,

@@ -26,6 +26,7 @@ from ...vetoes import COLLISION_MODULE, allowed_actions, key_allowed, module_key
 from ..round_robin.compose import add_entry
 from ..round_robin.kernel import UTS_CODE
 from .arrays import ALL_ACTIONS, TERMINAL, UNKNOWN
+from .joint import lookahead_action
 from .kernel import displaced_code
 from .values import node_values, slip_estimate, task_value
 
@@ -163,7 +164,23 @@ def evaluate_round_robin_plus(lay, disc_index, start, p, max_cycles, rng, a):
 
 @njit(cache=True)
 def compose_robot_plus(
-    lay, disc, disc_index, p, i, a, start, message, m, out, rows, safe, verts, scratch
+    lay,
+    disc,
+    disc_index,
+    p,
+    i,
+    a,
+    start,
+    code0,
+    prefix,
+    message,
+    m,
+    out,
+    rows,
+    safe,
+    verts,
+    scratch,
+    look,
 ):
     """Robot i's part of the composed joint action (Eq. 15, as :mod:`..round_robin.compose`)
     with drrql-plus's prediction (:func:`predict_executed`) and, at a predicted state robot i has
@@ -178,7 +195,13 @@ def compose_robot_plus(
     waits when ``none`` ties at a value ≤ 0: no route to the goal is known through any of the
     tied moves, and a blind joint step can start a cycle. With ``simultaneous_safe``, robot i waits
     (``none``) when its composed action fails its collision module in ``start``: the robots
-    move at once, so the ones composed before it may not have left their cells yet."""
+    move at once, so the ones composed before it may not have left their cells yet.
+
+    With ``joint_lookahead`` d > 0, once robot i has seen its own action slip and has a row for
+    the start node (``code0``, turn 0), it chooses instead by the joint lookahead of
+    :mod:`.joint` among the same actions (safe in the likeliest state, and at the start with
+    ``simultaneous_safe``), given its predecessors' commands (``prefix``); ``look`` holds its
+    memo, stack and value buffers. Either way the message it sends on predicts its action."""
     codes, probs, terminal = message
     codes2, probs2, terminal2 = out
     n = lay.n_robots
@@ -209,19 +232,29 @@ def compose_robot_plus(
             values[b] += probs[j] * (seen[b] if safe[j] >> b & 1 else lay.violation_reward)
         if probs[j] > likeliest:  # choose among the actions safe in the likeliest state
             allowed, likeliest = safe[j], probs[j]
+    start_safe = ALL_ACTIONS
+    if p.vetoes and p.simultaneous_safe:  # wait while the move is unsafe at the start
+        key = a.veto_base[COLLISION_MODULE] + valid_obstacle_flags(start, i, lay, scratch)
+        start_safe = key_allowed(
+            a.veto_fails, a.veto_tries, i, key, p.veto_threshold, p.veto_z, a.veto_noisy[i]
+        )
     best = np.int64(NONE)  # not the literal: one specialization of the callees
-    if live > 0:
+    root = -1
+    p_slip = slip_estimate(a, i)
+    if live > 0 and p.joint_lookahead > 0 and p_slip > 0.0:
+        root = find_row(a.keys, a.rowmap, i, code0 * n)
+    if root >= 0:
+        memo, stack, scores = look
+        best = lookahead_action(
+            a, i, root, prefix, allowed & start_safe, p, p_slip, lay, memo, stack, scores
+        )
+    elif live > 0:
         top = -np.inf
         for b in range(N_ACTIONS):
             if allowed >> b & 1 and values[b] > top:
                 top, best = values[b], b
         if top <= 0.0 and allowed >> NONE & 1 and values[NONE] == top:
             best = NONE  # no route to the goal known: a blind move is not worth a joint step
-    if p.vetoes and p.simultaneous_safe:  # wait while the move is unsafe at the start
-        key = a.veto_base[COLLISION_MODULE] + valid_obstacle_flags(start, i, lay, scratch)
-        start_safe = key_allowed(
-            a.veto_fails, a.veto_tries, i, key, p.veto_threshold, p.veto_z, a.veto_noisy[i]
-        )
         if not (start_safe >> best & 1):
             best = NONE
     m2 = np.int64(0)
@@ -237,10 +270,12 @@ def compose_robot_plus(
 
 
 @njit(cache=True)
-def composed_actions_plus(lay, disc, disc_index, p, code0, a, actions, buffers):
+def composed_actions_plus(lay, disc, disc_index, p, code0, a, actions, buffers, look):
     """The composed joint action at ``code0``: :func:`compose_robot_plus` for each robot in
-    turn, each on the message of the one before."""
+    turn, each on the message of the one before (``look``: each robot's lookahead memo, and the
+    stack and value buffers)."""
     codes, probs, terminal, codes2, probs2, terminal2, rows, verts, scratch = buffers
+    memos, stack, scores = look
     codes[0], probs[0], terminal[0] = code0, 1.0, False
     m = np.int64(1)
     start = np.empty_like(verts)
@@ -249,15 +284,16 @@ def composed_actions_plus(lay, disc, disc_index, p, code0, a, actions, buffers):
     message, out = (codes, probs, terminal), (codes2, probs2, terminal2)
     for i in range(lay.n_robots):
         actions[i], m2 = compose_robot_plus(
-            lay, disc, disc_index, p, i, a, start, message, m, out, rows, safe, verts, scratch
-        )
+            lay, disc, disc_index, p, i, a, start, code0, actions, message, m, out, rows, safe,
+            verts, scratch, (memos[i], stack, scores),
+        )  # fmt: skip
         for j in range(m2):
             codes[j], probs[j], terminal[j] = codes2[j], probs2[j], terminal2[j]
         m = m2
 
 
 @njit(cache=True)
-def evaluate_composed_plus(lay, disc, disc_index, start, p, max_steps, rng, a, buffers):
+def evaluate_composed_plus(lay, disc, disc_index, start, p, max_steps, rng, a, buffers, look):
     """One episode of the composed joint policy (:func:`composed_actions_plus`): (return
     Σ γ^{N·j} r_j, outcome, joint steps)."""
     n = lay.n_robots
@@ -269,7 +305,7 @@ def evaluate_composed_plus(lay, disc, disc_index, start, p, max_steps, rng, a, b
     ret, discount, outcome, steps = 0.0, 1.0, OK, 0
     for _ in range(max_steps):
         code = encode_state(verts, lay, disc_index)
-        composed_actions_plus(lay, disc, disc_index, p, code, a, actions, buffers)
+        composed_actions_plus(lay, disc, disc_index, p, code, a, actions, buffers, look)
         for r in range(n):
             executed[r] = slip_action(actions[r], lay, rng)
         outcome, bits = joint_move_into(verts, executed, lay, new)

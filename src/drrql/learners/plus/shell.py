@@ -22,6 +22,7 @@ from ..base import TrainingRecord
 from ..round_robin.compose import message_buffers
 from .arrays import row_headroom
 from .greedy import evaluate_composed_plus, evaluate_round_robin_plus
+from .joint import lookahead_buffers
 from .kernel import (
     DIRECTED,
     EDGES_PER_MOVE,
@@ -68,6 +69,7 @@ def make_plus_params(task: Any, cfg: Any) -> PlusParams:
         infer_safe=cfg.infer_safe,
         greedy_unseen=cfg.greedy_unseen,
         simultaneous_safe=cfg.simultaneous_safe,
+        joint_lookahead=cfg.joint_lookahead,
         exploration=exploration,
         temp0=temp0,
         temp_min=temp_min,
@@ -137,6 +139,7 @@ class PlusLearner(TrainingRecord):
         self.veto_noisy = np.zeros(n, dtype=np.bool_)
         self.scratch = np.empty((2, *task.start_vertices.shape), dtype=task.start_vertices.dtype)
         self._new_record(task)
+        self._look: tuple[np.ndarray, ...] | None = None  # the lookahead's memo (see lookahead)
 
     def arrays(self) -> PlusArrays:
         """The kernels' view of every array (fetch again after the tables grew)."""
@@ -192,6 +195,7 @@ class PlusLearner(TrainingRecord):
             self.params.imagine,
             self.params.imagine_depth,
         )
+        self.models_changed()
         episode = first_episode
         buffers = new_buffers(task.start_vertices, task.max_cycles)
         while episode < last_episode:
@@ -200,6 +204,20 @@ class PlusLearner(TrainingRecord):
                 task.layout, task.disc_index, task.start_vertices, self.params, episode,
                 last_episode, rng, self.arrays(), buffers,
             )  # fmt: skip
+
+    def models_changed(self) -> None:
+        """Drop the lookahead's memo: the robots' models are about to change."""
+        self._look = None
+
+    def lookahead(self) -> tuple[np.ndarray, ...]:
+        """The composed policy's lookahead buffers (:mod:`.joint`), whose memo holds until
+        :meth:`models_changed` (training, loading); a single row when no robot can ever look
+        ahead (no lookahead, or no noise)."""
+        depth = self.params.joint_lookahead
+        rows = self.table.row_capacity if depth > 0 and self.task.slip > 0.0 else 1
+        if self._look is None or self._look[0].shape[2] != rows:
+            self._look = lookahead_buffers(self.task.n_robots, depth, rows)
+        return self._look
 
     def evaluate(
         self, policy: str, max_cycles: int, rng: np.random.Generator
@@ -214,7 +232,7 @@ class PlusLearner(TrainingRecord):
         if policy == "composed":
             return evaluate_composed_plus(
                 task.layout, task.disc, task.disc_index, task.start_vertices, self.params,
-                max_cycles, rng, self.arrays(), message_buffers(task),
+                max_cycles, rng, self.arrays(), message_buffers(task), self.lookahead(),
             )  # fmt: skip
         raise ValueError(f"policy: {policy!r} is not allowed; choose round_robin or composed")
 
@@ -267,6 +285,7 @@ class PlusLearner(TrainingRecord):
                 f"format_version: {version} is not supported (expected {self.FORMAT_VERSION})"
             )
         check_key_layout(self.task, arrays)
+        self.models_changed()
         for i in range(self.task.n_robots):
             self.table.load_owner(i, arrays, prefix=f"owner{i}.")
             edges = len(arrays[f"robot{i}.edge_row"])
