@@ -447,6 +447,29 @@ def test_the_cleanup_removes_only_what_the_sweep_itself_created(tmp_path):
     assert all(p.exists() for p in theirs)
 
 
+def test_the_estimate_counts_the_runs_off_the_papers_task():
+    """Costs per episode were measured on the paper's task: runs on a shipped layout or under
+    noise are counted as such, and an override equal to the paper's value is not."""
+    exp = parse_experiment(
+        {
+            "name": "mixed",
+            "seeds": [0],
+            "case": [
+                {"learner": "drrql-plus", "label": "paper"},
+                {"learner": "drrql-plus", "label": "same", "overrides": {"slip": 0.0, "goal": [-2, -2]}},
+                {"learner": "drrql-plus", "label": "noisy", "overrides": {"slip": 0.1}},
+                {"learner": "drrql-plus", "label": "grid", "layout": "large-grid"},
+            ],
+        }
+    )  # fmt: skip
+    text = estimate_text(exp.runs, 2)
+    assert text.endswith(
+        "; 2 of the 4 runs use another task or noise, where an episode can cost many times "
+        "more: expect longer"
+    )
+    assert "use another task" not in estimate_text(exp.runs[:2], 2)
+
+
 def test_the_expansion_states_the_run_count_and_an_estimate():
     exp = parse_experiment(
         {

@@ -47,6 +47,7 @@ from .sweep_workers import (
     run_one,
     summary_line,
 )
+from .task import HoseTask, task_fields
 
 #: Most parallel workers.
 MAX_WORKERS = 1024
@@ -102,20 +103,45 @@ def _duration(seconds: float) -> str:
     return f"{seconds / 86400:.1f} days"
 
 
+def _frozen(value: Any) -> Any:
+    """Lists as tuples, recursively, so that an override compares equal to a task default."""
+    return tuple(_frozen(v) for v in value) if isinstance(value, (list, tuple)) else value
+
+
+def off_paper_task(run: RunSpec) -> bool:
+    """Whether a run's overrides change the paper's task (a layout, the grid, the robots, the
+    hose, noise, the caps or the rewards): its cost per episode was not measured."""
+    default = HoseTask()
+    return any(
+        key in task_fields() and _frozen(value) != _frozen(getattr(default, key))
+        for key, value in run.overrides.items()
+    )
+
+
 def estimate_text(runs: tuple[RunSpec, ...] | list[RunSpec], workers: int) -> str:
     """A rough time estimate for ``runs`` on ``workers`` workers: each run's episodes times its
     learner's measured cost per episode (``LearnerSpec.episode_seconds``) and
-    :data:`RUN_OVERHEAD_SECONDS`, spread over the workers, within :data:`ESTIMATE_RANGE`."""
+    :data:`RUN_OVERHEAD_SECONDS`, spread over the workers, within :data:`ESTIMATE_RANGE`. The
+    costs were measured on the paper's task; runs on another task or under noise are counted and
+    said to be slower (measured: a drrql-plus episode costs 16 times as much at slip 0.1, 200
+    times on the 29×29 grid), not guessed."""
     episodes = sum(r.episodes for r in runs)
     seconds = sum(
         r.episodes * registry.get(r.learner).episode_seconds + RUN_OVERHEAD_SECONDS for r in runs
     )
     lanes = max(1, min(workers, len(runs)))
     lo, hi = (seconds * c / lanes for c in ESTIMATE_RANGE)
-    return (
+    text = (
         f"{episodes:,} training episodes; estimate {_duration(lo)} – {_duration(hi)} on "
         f"{lanes} worker(s) (each learner's time per episode on the paper's task here)"
     )
+    other = sum(off_paper_task(r) for r in runs)
+    if other:
+        text += (
+            f"; {other} of the {len(runs)} runs use another task or noise, where an episode can "
+            "cost many times more: expect longer"
+        )
+    return text
 
 
 def run_experiment(
