@@ -54,26 +54,6 @@ def unseen_entry(a, i, row, b, lay):
     return (nxt, 0.0) if nxt >= 0 else (UNKNOWN, 0.0)
 
 
-@njit(cache=True, inline="always")
-def chain_end(a, i, row, idx, n, gamma, lay):
-    """Executed joint action ``idx`` (digit k: robot k's action) from robot i's turn-0 ``row``
-    through its model: (the turn-0 row where the chain ends, −1 when it ended on a terminal or
-    unknown entry; the chain's return; γ_p^N when it ran to the end)."""
-    ret, disc = 0.0, 1.0
-    for _ in range(n):
-        b = idx % N_ACTIONS
-        idx //= N_ACTIONS
-        nxt, reward = np.int64(a.nxt[i, row, b]), np.float64(a.rew[i, row, b])
-        if nxt == UNKNOWN:
-            nxt, reward = unseen_entry(a, i, row, b, lay)
-        ret += disc * reward
-        if nxt < 0:  # terminal, or nothing known beyond (worth 0, as Q^e counts it)
-            return -1, ret, disc
-        row = nxt
-        disc *= gamma
-    return row, ret, disc
-
-
 @njit(cache=True)
 def slip_mix(values, n, p_slip):
     """W(b) → Q_J(c) in place: the slip model's expectation applied along each robot's digit."""
@@ -92,72 +72,69 @@ def slip_mix(values, n, p_slip):
 
 
 @njit(cache=True)
-def command_values(a, i, row, level, p, p_slip, lay, memo, values):
-    """Q_J(row, c) for every joint command c into ``values`` (5^N), looking ``level`` joint
-    steps ahead; the nodes one step on must hold their V_{level−1} in ``memo``."""
-    n = lay.n_robots
-    for idx in range(values.shape[0]):
-        end, ret, disc = chain_end(a, i, row, idx, n, p.plan_gamma, lay)
-        if end >= 0:
-            if level == 1:
-                ret += disc * node_values(a, i, end, p, p_slip, lay)[0]
-            else:
-                ret += disc * memo[level - 2, end]
-        values[idx] = ret
-    slip_mix(values, n, p_slip)
-
-
-@njit(cache=True)
-def memoize(a, i, root, level, p, p_slip, lay, memo, stack, values):
-    """memo[level − 1, root] = V_level(root), each node it needs memoized first (depth first on
-    ``stack``, (2, 1 + (level − 1) · 5^N) rows and levels)."""
-    n = lay.n_robots
-    top = 0
-    stack[0, 0], stack[1, 0] = root, level
-    while top >= 0:
-        row, lv = stack[0, top], stack[1, top]
-        if not np.isnan(memo[lv - 1, row]):
-            top -= 1
-            continue
-        pending = False
-        if lv > 1:
-            for idx in range(values.shape[0]):
-                end = chain_end(a, i, row, idx, n, p.plan_gamma, lay)[0]
-                if end >= 0 and np.isnan(memo[lv - 2, end]):
-                    top += 1
-                    stack[0, top], stack[1, top] = end, lv - 1
-                    pending = True
-        if pending:
-            continue
-        command_values(a, i, row, lv, p, p_slip, lay, memo, values)
-        memo[lv - 1, row] = values.max()
-        top -= 1
-
-
-@njit(cache=True)
 def lookahead_action(a, i, root, prefix, allowed, p, p_slip, lay, memo, stack, values) -> int:
     """Robot i's command at its turn-0 ``root``: its digit of the joint command of highest
     Q_J (``p.joint_lookahead`` steps ahead) among those that start with the commands its
     predecessors chose (``prefix[:i]``) and give it an ``allowed`` action; ties to the lowest
-    joint index."""
-    depth = p.joint_lookahead
-    if depth > 1:
-        memoize(a, i, root, depth, p, p_slip, lay, memo, stack, values)
-    command_values(a, i, root, depth, p, p_slip, lay, memo, values)
+    joint index. ``values`` (5^N) is left holding Q_J(root, ·).
+
+    Depth first on ``stack`` ((2, 1 + (d − 1) · 5^N): rows and levels, the root at the bottom):
+    a node's W needs V_{level−1} of every node its chains end on, so a node whose ends are not
+    all memoized pushes them and waits; once they are, its W is summed, mixed over the slips,
+    and memoized as V_level = max_c Q_J (the root keeps its Q_J instead). One function for it
+    all: each numba function taking the learner's arrays costs seconds to compile."""
+    n = lay.n_robots
+    top = 0
+    stack[0, 0], stack[1, 0] = root, p.joint_lookahead
+    while top >= 0:
+        row, level = stack[0, top], stack[1, top]
+        if top > 0 and not np.isnan(memo[level - 1, row]):
+            top -= 1
+            continue
+        pending = False
+        for idx in range(values.shape[0]):  # the chain of each executed joint action
+            node, ret, disc, rest = row, 0.0, 1.0, idx
+            for _ in range(n):
+                b = rest % N_ACTIONS
+                rest //= N_ACTIONS
+                nxt, reward = np.int64(a.nxt[i, node, b]), np.float64(a.rew[i, node, b])
+                if nxt == UNKNOWN:
+                    nxt, reward = unseen_entry(a, i, node, b, lay)
+                ret += disc * reward
+                node = nxt
+                if node < 0:  # terminal, or nothing known beyond (worth 0, as Q^e counts it)
+                    break
+                disc *= p.plan_gamma
+            if node >= 0:  # γ_p^N V_{level−1} of the turn-0 node it ends on
+                if level == 1:
+                    ret += disc * node_values(a, i, node, p, p_slip, lay)[0]
+                elif np.isnan(memo[level - 2, node]):
+                    top += 1
+                    stack[0, top], stack[1, top] = node, level - 1
+                    pending = True
+                else:
+                    ret += disc * memo[level - 2, node]
+            values[idx] = ret
+        if pending:
+            continue
+        slip_mix(values, n, p_slip)
+        if top > 0:
+            memo[level - 1, row] = values.max()
+        top -= 1
     low = 0
     scale = 1
     for k in range(i):
         low += prefix[k] * scale
         scale *= N_ACTIONS
-    best, top = -1, -np.inf
+    best, most = -1, -np.inf
     for c in range(low, values.shape[0], scale):  # every command with that prefix
-        if allowed >> ((c // scale) % N_ACTIONS) & 1 and values[c] > top:
-            best, top = c, values[c]
+        if allowed >> ((c // scale) % N_ACTIONS) & 1 and values[c] > most:
+            best, most = c, values[c]
     return (best // scale) % N_ACTIONS
 
 
 def lookahead_buffers(n_robots: int, depth: int, rows: int) -> tuple[np.ndarray, ...]:
-    """(memo, stack, values) for :func:`lookahead_action`: each robot's memo of V_1 … V_depth
+    """(memo, stack, values) for :func:`lookahead_action`: each robot's memo of V_1 … V_depth−1
     over ``rows`` rows (NaN: not yet), the depth-first stack and a 5^N value buffer."""
     memo = np.full((n_robots, max(depth, 1), rows), np.nan)
     stack = np.empty((2, 1 + max(depth - 1, 0) * N_ACTIONS**n_robots), dtype=np.int64)
