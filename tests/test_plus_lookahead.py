@@ -182,3 +182,13 @@ def test_the_lookahead_needs_noise():
         rng = np.random.default_rng(1)
         runs.append([agent.evaluate("composed", 40, rng) for _ in range(5)])
     assert runs[0] == runs[1]
+
+
+def test_the_depth_is_cut_where_the_joint_commands_explode():
+    """N · d ≤ 12: the chosen depth on the paper's four robots, less for six and for seven."""
+    four, six = HoseTask(), HoseTask(start=[(1, 2), (3, 1), (2, 3), (2, 5), (4, 6), (6, 5)])
+    assert plus(four, joint_lookahead=3).params.joint_lookahead == 3
+    assert plus(four).params.joint_lookahead == 2
+    assert plus(six, joint_lookahead=3).params.joint_lookahead == 2
+    seven = HoseTask(start=[(k, 0) for k in range(1, 8)])
+    assert plus(seven).params.joint_lookahead == 1

@@ -127,7 +127,8 @@ class LearnerConfig:
     joint_lookahead: int = 2
     """drrql-plus's composed policy, once a robot has seen its own action slip: how many joint
     steps ahead it values each joint command over its own model (0: Eq. 15's one-robot choice;
-    1 … 3; docs/spec.md §6.4)."""
+    1 … 3; docs/spec.md §6.4). Its cost grows as 5^(N·d): with N robots the depth used is at
+    most 12 // N (2 for five or six robots, 1 from seven on)."""
     memory_budget_gb: float = 4.0
     """drrql-plus: the most GiB its arrays may hold (allocated capacity included). Training
     stops with a MemoryBudgetError naming this field before a growth would pass it, so a task

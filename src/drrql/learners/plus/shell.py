@@ -38,6 +38,9 @@ from .kernel import (
 )
 
 PLAN_CODES = {"none": PLAN_NONE, "dyna": PLAN_DYNA, "prioritized": PLAN_PRIORITIZED}
+#: The joint lookahead's depth d is cut to N · d ≤ this: its cost grows as 5^(N·d) (chains per
+#: node times nodes), and 5^12 is that of d = 3 at N = 4 (40 s for 400 composed rollouts here).
+MAX_LOOKAHEAD_MOVES = 12
 
 
 def make_plus_params(task: Any, cfg: Any) -> PlusParams:
@@ -69,7 +72,7 @@ def make_plus_params(task: Any, cfg: Any) -> PlusParams:
         infer_safe=cfg.infer_safe,
         greedy_unseen=cfg.greedy_unseen,
         simultaneous_safe=cfg.simultaneous_safe,
-        joint_lookahead=cfg.joint_lookahead,
+        joint_lookahead=min(cfg.joint_lookahead, MAX_LOOKAHEAD_MOVES // task.n_robots),
         exploration=exploration,
         temp0=temp0,
         temp_min=temp_min,
