@@ -164,24 +164,9 @@ def evaluate_round_robin_plus(lay, disc_index, start, p, max_cycles, rng, a):
 
 @njit(cache=True)
 def compose_robot_plus(
-    lay,
-    disc,
-    disc_index,
-    p,
-    i,
-    a,
-    start,
-    code0,
-    prefix,
-    message,
-    m,
-    out,
-    rows,
-    safe,
-    verts,
-    scratch,
-    look,
-):
+    lay, disc, disc_index, p, i, a, start, code0, prefix, message, m, out, rows, safe, verts,
+    scratch, look,
+):  # fmt: skip
     """Robot i's part of the composed joint action (Eq. 15, as :mod:`..round_robin.compose`)
     with drrql-plus's prediction (:func:`predict_executed`) and, at a predicted state robot i has
     no row for, :func:`unseen_node_values`. ``message`` (codes, probs, terminal; its first ``m``
