@@ -96,6 +96,9 @@ def _reference_values(agent: PlusLearner, i: int, root: int, depth: int) -> list
         if not int(a.proven[i, row]) >> b & 1:
             return TERMINAL, lay.violation_reward
         turn = int(a.turn[i, row])
+        moved = plus_kernel.displaced_code(a, int(a.code[i, row]), turn, b)
+        if moved < 0:
+            return UNKNOWN, 0.0
         goal = int(a.goal_cell[i])
         if goal >= 0 and turn == n - 1 and b != NONE:
             height = 2 * task.half_height + 1
@@ -103,9 +106,6 @@ def _reference_values(agent: PlusLearner, i: int, root: int, depth: int) -> list
             y = int(a.tip[i, row]) % height - task.half_height + (1 if b == UP else -1 if b == DOWN else 0)  # fmt: skip
             if (x + task.half_width) * height + y + task.half_height == goal:
                 return TERMINAL, lay.goal_reward
-        moved = plus_kernel.displaced_code(a, int(a.code[i, row]), turn, b)
-        if moved < 0:
-            return UNKNOWN, 0.0
         key = moved * n + (turn + 1) % n
         found = agent.table.row(i, key)
         return (found, 0.0) if found >= 0 else (UNKNOWN, 0.0)

@@ -23,35 +23,22 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ...constants import ACTION_DELTAS, N_ACTIONS, NONE
-from ...tables import find_row
+from ...constants import N_ACTIONS
 from .arrays import TERMINAL, UNKNOWN
-from .kernel import displaced_code
-from .values import cell_xy, node_values
+from .kernel import NO_ROW_NODE, proven_successor
+from .values import node_values
 
 
 @njit(cache=True, inline="always")
 def unseen_entry(a, i, row, b, lay):
     """(where, reward) of an entry robot i never saw, as :func:`.kernel.infer_entry` would fill
-    it: a move its modules do not prove safe may fail (TERMINAL, the violation reward); a proven
-    tip move onto the goal cell it saw ends there (TERMINAL, R_goal); a proven move to a node it
-    has a row for leads there; else nothing is known (UNKNOWN, 0)."""
+    it (:func:`.kernel.proven_successor`), except that a move its modules do not prove safe may
+    fail (TERMINAL, the violation reward) and a proven one it cannot follow leads to nothing
+    known (UNKNOWN, 0)."""
     if not (a.proven[i, row] >> b & 1):
         return TERMINAL, lay.violation_reward
-    n = lay.n_robots
-    turn = a.turn[i, row]
-    goal = a.goal_cell[i]
-    if goal >= 0 and turn == n - 1 and b != NONE:
-        x, y = cell_xy(a.tip[i, row], lay)
-        x += ACTION_DELTAS[b, 0]
-        y += ACTION_DELTAS[b, 1]
-        if (x + lay.half_width) * (2 * lay.half_height + 1) + y + lay.half_height == goal:
-            return TERMINAL, lay.goal_reward
-    code = displaced_code(a, a.code[i, row], turn, b)
-    if code < 0:
-        return UNKNOWN, 0.0
-    nxt = find_row(a.keys, a.rowmap, i, code * n + (turn + 1) % n)
-    return (nxt, 0.0) if nxt >= 0 else (UNKNOWN, 0.0)
+    target, reward = proven_successor(a, i, row, b, lay)
+    return (UNKNOWN, 0.0) if target == NO_ROW_NODE else (target, reward)
 
 
 @njit(cache=True)

@@ -221,33 +221,49 @@ def displaced_code(a, code, mover, b) -> int:
 FILLED, NO_ROW = 1, 2
 
 
-@njit(cache=True)
-def infer_entry(a, i, row, b, lay, disc_index) -> int:
-    """Fill robot i's unknown entry (row, b) when the mover's veto modules (robot i's own at its
+#: :func:`proven_successor` of a proven move to a node robot i has no row for.
+NO_ROW_NODE = -3
+
+
+@njit(cache=True, inline="always")
+def proven_successor(a, i, row, b, lay):
+    """Where robot i's entry (row, b) leads when the mover's veto modules (robot i's own at its
     own node, its model of the teammate's elsewhere) have seen every pair the move touches
     succeed: each module's key decides its classes, so the move breaks nothing, and the mover's
-    cell moves by b's displacement. It leads to the goal when the tip lands on the cell where
-    robot i saw the goal reward, else to the displaced node when robot i has a row for it.
-    Returns :data:`FILLED`, :data:`NO_ROW` (no row for the displaced node) or 0."""
-    if a.nxt[i, row, b] != UNKNOWN or not (a.proven[i, row] >> b & 1):
-        return 0
+    cell moves by b's displacement. (TERMINAL, R_goal) when the tip lands on the cell where robot
+    i saw the goal reward, (the displaced node's row, 0) when robot i has one, (NO_ROW_NODE, 0)
+    when it has not, (UNKNOWN, 0) when the move is not proven or its displacement leaves the
+    disc."""
+    if not (a.proven[i, row] >> b & 1):
+        return UNKNOWN, 0.0
     n = lay.n_robots
     turn = a.turn[i, row]
     code = displaced_code(a, a.code[i, row], turn, b)
     if code < 0:
-        return 0
+        return UNKNOWN, 0.0
     goal = a.goal_cell[i]
     if goal >= 0 and turn == n - 1 and b != NONE:
         x, y = cell_xy(a.tip[i, row], lay)
         x += ACTION_DELTAS[b, 0]
         y += ACTION_DELTAS[b, 1]
         if (x + lay.half_width) * (2 * lay.half_height + 1) + y + lay.half_height == goal:
-            set_entry(a, i, row, b, TERMINAL, lay.goal_reward)
-            return FILLED
+            return TERMINAL, lay.goal_reward
     nxt_row = find_row(a.keys, a.rowmap, i, code * n + (turn + 1) % n)
-    if nxt_row < 0:
+    return (nxt_row, 0.0) if nxt_row >= 0 else (NO_ROW_NODE, 0.0)
+
+
+@njit(cache=True)
+def infer_entry(a, i, row, b, lay, disc_index) -> int:
+    """Fill robot i's unknown entry (row, b) with its :func:`proven_successor`. Returns
+    :data:`FILLED`, :data:`NO_ROW` (no row for the displaced node) or 0."""
+    if a.nxt[i, row, b] != UNKNOWN:
+        return 0
+    target, reward = proven_successor(a, i, row, b, lay)
+    if target == UNKNOWN:
+        return 0
+    if target == NO_ROW_NODE:
         return NO_ROW
-    set_entry(a, i, row, b, nxt_row, 0.0)
+    set_entry(a, i, row, b, target, reward)
     return FILLED
 
 
