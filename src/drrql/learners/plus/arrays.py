@@ -12,6 +12,7 @@ import numpy as np
 from numba import njit
 
 from ...constants import N_ACTIONS
+from ...kernel_struct import KernelStruct, KernelStructType, define_kernel_struct, packer
 
 #: Exploration codes: the paper's two, and directed (optimism).
 DIRECTED = 2
@@ -56,50 +57,73 @@ class PlusParams(NamedTuple):
     lowest_ties: bool
 
 
-class PlusArrays(NamedTuple):
+class PlusArrays(KernelStruct):
     """Every array of a drrql-plus learner; axis 0 is the robot (each robot's part is its own).
-    Rows are nodes, keyed by state code · N + turn."""
+    Rows are nodes, keyed by state code · N + turn. A kernel struct (one pointer, see
+    :mod:`drrql.kernel_struct`); build it with :meth:`of`."""
 
-    keys: np.ndarray  # (N, slots) int64 hash index of node keys
-    rowmap: np.ndarray  # (N, slots) int64
-    size: np.ndarray  # (N,) int64 rows used
-    q: np.ndarray  # (N, rows, 5) float64 Q^e of executing each action
-    qx: np.ndarray  # (N, rows, 5) float64 Q^x
-    nxt: np.ndarray  # (N, rows, 5) int32 row reached by executing the action, UNKNOWN, TERMINAL
-    rew: np.ndarray  # (N, rows, 5) float32 its reward
-    code: np.ndarray  # (N, rows) int64 the node's state code
-    turn: np.ndarray  # (N, rows) int8 the node's turn (0-based robot to move)
-    flags: np.ndarray  # (N, rows) int8 the mover's obstacle flags in the node's state
-    tip: np.ndarray  # (N, rows) int32 the tip's cell index in the node's state
-    tip_next: np.ndarray  # (N, rows) int32 next row with the same tip cell (−1 none)
-    safe: np.ndarray  # (N, rows) int8 the mover's safe set at robot i's last sight of the node
-    proven: np.ndarray  # (N, rows) int8 … and the actions whose every veto pair has succeeded
-    taken: np.ndarray  # (N, rows) int8 actions the robot commanded at its node this episode
-    real: np.ndarray  # (N, rows) int8 1 once robot i saw the node in a real move (else imagined)
-    pred_head: np.ndarray  # (N, rows) int32 first edge into the row (−1 none)
-    edge_row: np.ndarray  # (N, edges) int32 the predecessor row of an edge
-    edge_next: np.ndarray  # (N, edges) int32 next edge into the same row
-    edge_count: np.ndarray  # (N,) int64 edges used
-    heap_row: np.ndarray  # (N, rows) int32 priority queue of rows (binary max-heap)
-    heap_pri: np.ndarray  # (N, rows) float64
-    heap_size: np.ndarray  # (N,) int64
-    heap_pos: np.ndarray  # (N, rows) int32 a row's place in the heap (−1 when absent)
-    tip_count: np.ndarray  # (N, cells) int32 each robot's count of tip cells seen
-    tip_head: np.ndarray  # (N, cells) int32 first row with that tip cell (−1 none)
-    goal_cell: np.ndarray  # (N,) int64 the tip cell where robot i saw the goal reward (−1 none)
-    slips: np.ndarray  # (N, 2) int64 own moves, own moves executed other than commanded
-    own_exec: np.ndarray  # (N, 5, 5) int64 own moves commanded c and executed b
-    team_fails: np.ndarray  # (N, N, keys, 5) int32 robot i's model of robot j's veto failures
-    team_tries: np.ndarray  # (N, N, keys, 5) int32 … and tries
-    veto_fails: np.ndarray  # (N, keys, 5) int32 the robot's own vetoes
-    veto_tries: np.ndarray  # (N, keys, 5) int32
-    veto_base: np.ndarray  # (modules,) int64
-    veto_noisy: np.ndarray  # (N,) bool the robot has seen its own action slip
-    tip_seen: np.ndarray  # (2w+1, 2h+1) bool
-    counters: np.ndarray  # (N_COUNTERS,) int64
-    disc: np.ndarray  # (D, 2) int64 the offset of each digit of a state code
-    disc_index: np.ndarray  # (2R+1, 2R+1) int64 the digit of each offset (−1 outside the disc)
-    scratch: np.ndarray  # (2, N + 1, 2) int64 vertex buffers for imagined nodes
+    FIELDS = (
+        "keys",  # (N, slots) int64 hash index of node keys
+        "rowmap",  # (N, slots) int64
+        "size",  # (N,) int64 rows used
+        "q",  # (N, rows, 5) float64 Q^e of executing each action
+        "qx",  # (N, rows, 5) float64 Q^x
+        "nxt",  # (N, rows, 5) int32 row reached by executing the action, UNKNOWN, TERMINAL
+        "rew",  # (N, rows, 5) float32 its reward
+        "code",  # (N, rows) int64 the node's state code
+        "turn",  # (N, rows) int8 the node's turn (0-based robot to move)
+        "flags",  # (N, rows) int8 the mover's obstacle flags in the node's state
+        "tip",  # (N, rows) int32 the tip's cell index in the node's state
+        "tip_next",  # (N, rows) int32 next row with the same tip cell (−1 none)
+        "safe",  # (N, rows) int8 the mover's safe set at robot i's last sight of the node
+        "proven",  # (N, rows) int8 … and the actions whose every veto pair has succeeded
+        "taken",  # (N, rows) int8 actions the robot commanded at its node this episode
+        "real",  # (N, rows) int8 1 once robot i saw the node in a real move (else imagined)
+        "pred_head",  # (N, rows) int32 first edge into the row (−1 none)
+        "edge_row",  # (N, edges) int32 the predecessor row of an edge
+        "edge_next",  # (N, edges) int32 next edge into the same row
+        "edge_count",  # (N,) int64 edges used
+        "heap_row",  # (N, rows) int32 priority queue of rows (binary max-heap)
+        "heap_pri",  # (N, rows) float64
+        "heap_size",  # (N,) int64
+        "heap_pos",  # (N, rows) int32 a row's place in the heap (−1 when absent)
+        "tip_count",  # (N, cells) int32 each robot's count of tip cells seen
+        "tip_head",  # (N, cells) int32 first row with that tip cell (−1 none)
+        "goal_cell",  # (N,) int64 the tip cell where robot i saw the goal reward (−1 none)
+        "slips",  # (N, 2) int64 own moves, own moves executed other than commanded
+        "own_exec",  # (N, 5, 5) int64 own moves commanded c and executed b
+        "team_fails",  # (N, N, keys, 5) int32 robot i's model of robot j's veto failures
+        "team_tries",  # (N, N, keys, 5) int32 … and tries
+        "veto_fails",  # (N, keys, 5) int32 the robot's own vetoes
+        "veto_tries",  # (N, keys, 5) int32
+        "veto_base",  # (modules,) int64
+        "veto_noisy",  # (N,) bool the robot has seen its own action slip
+        "tip_seen",  # (2w+1, 2h+1) bool
+        "counters",  # (N_COUNTERS,) int64
+        "disc",  # (D, 2) int64 the offset of each digit of a state code
+        "disc_index",  # (2R+1, 2R+1) int64 the digit of each offset (−1 outside the disc)
+        "scratch",  # (2, N + 1, 2) int64 vertex buffers for imagined nodes
+    )
+
+    @classmethod
+    def of(cls, *arrays: np.ndarray) -> PlusArrays:
+        """The struct over ``arrays`` (in FIELDS order; shared, not copied)."""
+        struct = _new_plus_arrays(arrays)
+        struct.expose(arrays)
+        return struct
+
+
+class PlusArraysType(KernelStructType):
+    """numba's type of :class:`PlusArrays`."""
+
+
+define_kernel_struct(PlusArraysType, PlusArrays)
+_pack_plus_arrays = packer(PlusArraysType, PlusArrays.FIELDS)
+
+
+@njit(cache=True)
+def _new_plus_arrays(arrays):
+    return _pack_plus_arrays(arrays)
 
 
 @njit(cache=True)

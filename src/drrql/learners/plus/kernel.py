@@ -595,8 +595,8 @@ def train_episodes(lay, disc_index, start, p, first_episode, last_episode, rng, 
     ``buffers``: :func:`new_buffers`.
 
     Compiled without numba's reference counting (``_nrt=False``: it allocates nothing): each
-    read of a field of ``a``, a tuple of 38 arrays, would otherwise cost two atomic operations —
-    most of a move's time (measured on 300 episodes at slip 0.1: 324 → 44 µs per move).
+    read of an array of ``a`` would otherwise cost two atomic operations — most of a move's time
+    (measured on 300 episodes at slip 0.1, when ``a`` was a tuple: 324 → 44 µs per move).
     """
     headroom = row_headroom(lay.max_cycles, lay.n_robots, lay.slip, p.imagine, p.imagine_depth)
     edge_headroom = EDGES_PER_MOVE * headroom

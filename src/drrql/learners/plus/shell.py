@@ -147,7 +147,7 @@ class PlusLearner(TrainingRecord):
     def arrays(self) -> PlusArrays:
         """The kernels' view of every array (fetch again after the tables grew)."""
         t, v = self.table, self.vetoes
-        return PlusArrays(
+        return PlusArrays.of(
             t.keys, t.rowmap, t.size, t["q"], t["qx"], t["nxt"], t["rew"], t["code"], t["turn"],
             t["flags"],
             t["tip"], t["tip_next"], t["safe"], t["proven"], t["taken"], t["real"], t["pred_head"], self.edge_row,

@@ -52,6 +52,7 @@ from ...explore import (
     schedule,
     select_refcounted,
 )
+from ...kernel_struct import KernelStruct, KernelStructType, define_kernel_struct, packer
 from ...rules import (
     copy_vertices,
     decode_state_into,
@@ -103,26 +104,49 @@ class RRParams(NamedTuple):
     model_slots: int
 
 
-class RRArrays(NamedTuple):
-    """Every array of a D-RR-QL-family learner (owners = N robots, or 1 when centralized)."""
+class RRArrays(KernelStruct):
+    """Every array of a D-RR-QL-family learner (owners = N robots, or 1 when centralized). A
+    kernel struct (one pointer, see :mod:`drrql.kernel_struct`); build it with :meth:`of`."""
 
-    keys: np.ndarray  # (owners, D^N) int32 direct index (row + 1), or (owners, slots) int64 hash
-    rowmap: np.ndarray  # (owners, 0) when direct, else (owners, slots) int64 row of each slot
-    size: np.ndarray  # (owners,) int64 rows used
-    q: np.ndarray  # (owners, rows, 5) float64
-    flags: np.ndarray  # (owners, rows) int8 obstacle flags of the row's robot in its state
-    model_next: np.ndarray  # (owners, rows, 5, K) int32 (int64 past 2^31 keys) next-state codes
-    model_count: np.ndarray  # (owners, rows, 5, K) int32
-    model_reward: np.ndarray  # (owners, rows, 5, K) float32
-    veto_fails: np.ndarray  # (N, keys, 5) int32, see drrql.vetoes
-    veto_tries: np.ndarray  # (N, keys, 5) int32
-    veto_base: np.ndarray  # (modules,) int64 first key of each veto module
-    veto_noisy: np.ndarray  # (N,) bool: the robot has seen its own move give two outcomes
-    trace_pair: np.ndarray  # (owners, max_traces) int64: row · 5 + action
-    trace_e: np.ndarray  # (owners, max_traces) float64
-    trace_len: np.ndarray  # (owners,) int64
-    tip_seen: np.ndarray  # (2w+1, 2h+1) bool: tip cells met in non-violating states
-    counters: np.ndarray  # (N_COUNTERS,) int64
+    FIELDS = (
+        "keys",  # (owners, D^N) int32 direct index (row + 1), or (owners, slots) int64 hash
+        "rowmap",  # (owners, 0) when direct, else (owners, slots) int64 row of each slot
+        "size",  # (owners,) int64 rows used
+        "q",  # (owners, rows, 5) float64
+        "flags",  # (owners, rows) int8 obstacle flags of the row's robot in its state
+        "model_next",  # (owners, rows, 5, K) int32 (int64 past 2^31 keys) next-state codes
+        "model_count",  # (owners, rows, 5, K) int32
+        "model_reward",  # (owners, rows, 5, K) float32
+        "veto_fails",  # (N, keys, 5) int32, see drrql.vetoes
+        "veto_tries",  # (N, keys, 5) int32
+        "veto_base",  # (modules,) int64 first key of each veto module
+        "veto_noisy",  # (N,) bool: the robot has seen its own move give two outcomes
+        "trace_pair",  # (owners, max_traces) int64: row · 5 + action
+        "trace_e",  # (owners, max_traces) float64
+        "trace_len",  # (owners,) int64
+        "tip_seen",  # (2w+1, 2h+1) bool: tip cells met in non-violating states
+        "counters",  # (N_COUNTERS,) int64
+    )
+
+    @classmethod
+    def of(cls, *arrays: np.ndarray) -> RRArrays:
+        """The struct over ``arrays`` (in FIELDS order; shared, not copied)."""
+        struct = _new_rr_arrays(arrays)
+        struct.expose(arrays)
+        return struct
+
+
+class RRArraysType(KernelStructType):
+    """numba's type of :class:`RRArrays`."""
+
+
+define_kernel_struct(RRArraysType, RRArrays)
+_pack_rr_arrays = packer(RRArraysType, RRArrays.FIELDS)
+
+
+@njit(cache=True)
+def _new_rr_arrays(arrays):
+    return _pack_rr_arrays(arrays)
 
 
 class Pending(NamedTuple):

@@ -127,7 +127,7 @@ class RoundRobinLearner(TrainingRecord):
     def arrays(self) -> RRArrays:
         """The kernels' view of every array (fetch again after the table grew)."""
         t, v = self.table, self.vetoes
-        return RRArrays(
+        return RRArrays.of(
             t.keys, t.rowmap, t.size, t["q"], t["flags"], t["model_next"], t["model_count"],
             t["model_reward"], v.fails, v.tries, v.base, self.veto_noisy, self.trace_pair, self.trace_e,
             self.trace_len, self.tip_seen, self.counters,
