@@ -25,7 +25,14 @@ from typing import Any
 
 from numba.core import cgutils, types
 from numba.core.datamodel import default_manager, models
-from numba.core.extending import infer_getattr, intrinsic, lower_getattr_generic
+from numba.core.extending import (
+    NativeValue,
+    box,
+    infer_getattr,
+    intrinsic,
+    lower_getattr_generic,
+    unbox,
+)
 from numba.core.runtime.nrtdynmod import _meminfo_struct_type
 from numba.core.typing.templates import AttributeTemplate
 from numba.experimental import structref
@@ -83,7 +90,45 @@ def define_kernel_struct(type_class: type, proxy_class: type) -> None:
             context.nrt.incref(builder, typ.field_dict[attr], field)
         return field
 
-    structref.define_boxing(type_class, proxy_class)
+    _define_boxing(type_class, proxy_class)
+
+
+def _define_boxing(type_class: type, proxy_class: type) -> None:
+    """Box a struct into a ``proxy_class`` handle on its MemInfo, and unbox it back.
+
+    Unboxing takes a reference to the MemInfo, which numba's call wrapper gives back after the
+    call only when the kernel runs with reference counting; for a ``_nrt=False`` kernel the
+    cleanup below gives it back instead (without it, every such call leaked the struct and so
+    every array it holds)."""
+    pointer_type = types.MemInfoPointer(types.voidptr)  # type: ignore[attr-defined]
+
+    @box(type_class)
+    def _box(typ, value, c):
+        meminfo = cgutils.create_struct_proxy(typ)(c.context, c.builder, value=value).meminfo
+        handle = c.box(pointer_type, meminfo)
+        make = c.pyapi.unserialize(c.pyapi.serialize_object(proxy_class._numba_box_))
+        typ_object = c.pyapi.unserialize(c.pyapi.serialize_object(typ))
+        out = c.pyapi.call_function_objargs(make, [typ_object, handle])
+        for obj in (make, typ_object, handle):
+            c.pyapi.decref(obj)
+        return out
+
+    @unbox(type_class)
+    def _unbox(typ, obj, c):
+        handle = c.pyapi.object_getattr_string(obj, "_meminfo")
+        meminfo = c.unbox(pointer_type, handle).value
+        c.pyapi.decref(handle)
+        struct = cgutils.create_struct_proxy(typ)(c.context, c.builder)
+        struct.meminfo = meminfo
+        if c.context.enable_nrt:
+            return NativeValue(struct._getvalue())
+
+        def give_back():
+            handle = c.pyapi.object_getattr_string(obj, "_meminfo")
+            c.pyapi.decref(c.pyapi.call_method(handle, "release"))
+            c.pyapi.decref(handle)
+
+        return NativeValue(struct._getvalue(), cleanup=give_back)
 
 
 def packer(type_class: type, names: tuple[str, ...]) -> Callable:
