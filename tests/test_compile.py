@@ -1,7 +1,8 @@
 """numba compiles each kernel a learner uses once: for one signature, never again for a literal
 argument (``True``, ``0``, an int module constant such as ``NONE``) or a narrower integer (an
 ``int8`` flag, an ``int32`` row) than its other callers pass. Each extra specialization is a
-whole compile of the function and of everything it inlines (docs/spec.md §5.3). Run in a child
+whole compile of the function and of everything it inlines (docs/spec.md §5.3). The same holds
+for a training run on the GEDS hose. Run in a child
 process with an empty numba cache: a kernel loaded from the cache records no signature of its
 callees.
 """
@@ -18,9 +19,15 @@ import pytest
 CHILD = r"""
 import gc, json, sys
 from numba.core.dispatcher import Dispatcher
-from drrql.config import RunConfig
-from drrql.protocol import warm_up
-warm_up(RunConfig.from_overrides({"learner": sys.argv[1]}, preset=sys.argv[2]))
+learner, preset, task, out = sys.argv[1:5]
+if task == "geds":  # a GEDS run's kernels: two episodes and one evaluation of each policy
+    from drrql.cli import main
+    main(["train", "--task", "geds", "--learner", learner, "--preset", preset, "--episodes", "2",
+          "--no-progress", "--out", out, "eval_every=2", "eval_start=2", "eval_episodes=1"])
+else:
+    from drrql.config import RunConfig
+    from drrql.protocol import warm_up
+    warm_up(RunConfig.from_overrides({"learner": learner}, preset=preset))
 twice = {}
 for obj in gc.get_objects():
     if isinstance(obj, Dispatcher) and obj.py_func.__module__.startswith("drrql"):
@@ -33,12 +40,14 @@ print(json.dumps(twice))
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    ("learner", "preset"), [("drrql-msav", "authors-code"), ("drrql-plus", "paper")]
-)
-def test_every_kernel_of_a_learner_is_compiled_for_one_signature(tmp_path, learner, preset):
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    ("learner", "preset", "task"),
+    [("drrql-msav", "authors-code", "grid"), ("drrql-plus", "paper", "grid"),
+     ("drrql-msav", "paper", "geds")],
+)  # fmt: skip
+def test_every_kernel_of_a_learner_is_compiled_for_one_signature(tmp_path, learner, preset, task):
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
     out = subprocess.run(
-        [sys.executable, "-c", CHILD, learner, preset],
+        [sys.executable, "-c", CHILD, learner, preset, task, str(tmp_path / "run")],
         env=env,
         capture_output=True,
         text=True,

@@ -7,9 +7,10 @@ import gc
 import weakref
 
 import numpy as np
+import pytest
 from numba import njit
 
-from drrql.kernel_struct import KernelStruct, KernelStructType, define_kernel_struct, packer
+from drrql.kernel_struct import KernelStruct, KernelStructType, define_kernel_struct
 
 
 class PairType(KernelStructType):
@@ -17,22 +18,24 @@ class PairType(KernelStructType):
 
 
 class Pair(KernelStruct):
-    FIELDS = ("counts", "values")
+    FIELDS = ("counts", "values", "scale")
 
 
-define_kernel_struct(PairType, Pair)
-_pack_pair = packer(PairType, Pair.FIELDS)
+_pack_pair = define_kernel_struct(PairType, Pair)
 
 
 @njit
-def new_pair(arrays):
-    return _pack_pair(arrays)
+def new_pair(values):
+    return _pack_pair(values)
+
+
+Pair.build = new_pair
 
 
 @njit(_nrt=False)
 def add_without_nrt(pair, k):
     pair.counts[k] += 1
-    return pair.values[k] * 2.0
+    return pair.values[k] * pair.scale
 
 
 @njit
@@ -43,9 +46,7 @@ def add_with_nrt(pair, k):
 
 def make_pair() -> tuple[Pair, np.ndarray, np.ndarray]:
     counts, values = np.zeros(3, dtype=np.int64), np.array([1.0, 2.0, 4.0])
-    pair = new_pair((counts, values))
-    pair.expose((counts, values))
-    return pair, counts, values
+    return Pair.of(counts, values, 2.0), counts, values
 
 
 def test_fields_are_the_arrays_in_both_kinds_of_kernel():
@@ -53,7 +54,16 @@ def test_fields_are_the_arrays_in_both_kinds_of_kernel():
     assert add_without_nrt(pair, 2) == 8.0
     assert add_with_nrt(pair, 1) == 7.0
     assert counts.tolist() == [0, 10, 1]
-    assert pair.counts is counts and pair.values is values
+    assert pair.counts is counts and pair.values is values and pair.scale == 2.0
+    halved = pair.replace(scale=1.0)
+    assert add_without_nrt(halved, 0) == 1.0 and halved.values is values
+    assert Pair.of(scale=3.0, values=values, counts=counts).scale == 3.0
+
+
+def test_a_struct_by_name_needs_every_field_once():
+    counts, values = np.zeros(3, dtype=np.int64), np.ones(3)
+    with pytest.raises(TypeError, match="scale"):
+        Pair.of(counts=counts, values=values)
 
 
 def test_calls_keep_no_reference_and_the_arrays_are_freed_with_the_struct():

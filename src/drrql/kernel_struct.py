@@ -8,14 +8,14 @@ reads.
 
 Its fields are read as borrowed references, as a tuple's are, and without numba's runtime, so
 that the kernels compiled with ``_nrt=False`` (the training loops: no reference counting on
-every array read) can read them. They are set once, when the struct is built (:func:`packer`);
+every array read) can read them. They are set once, when the struct is built;
 kernels write into the arrays, never replace them.
 
 A struct is declared by a subclass of :class:`KernelStructType` (numba's side) and one of
-:class:`KernelStruct` (Python's side, whose instances also read each field as the array
-itself), tied by :func:`define_kernel_struct`; it is built by a ``@njit(cache=True)`` function
-that calls the intrinsic :func:`packer` gives. Both classes must live at module level: the
-cache pickles the type by reference.
+:class:`KernelStruct` (Python's side), tied by :func:`define_kernel_struct`, which returns the
+intrinsic that packs a tuple into the struct; the class's ``build`` is a ``@njit(cache=True)``
+function that calls it. Both classes must live at module level: the cache pickles the type by
+reference. Fields may be scalars as well as arrays.
 """
 
 from __future__ import annotations
@@ -50,15 +50,32 @@ class KernelStructType(types.StructRef):  # type: ignore[name-defined]
 
 
 class KernelStruct(structref.StructRefProxy):
-    """Python's handle on a kernel struct; ``FIELDS`` names its arrays in order. Build one with
-    the class's own constructor function; :meth:`expose` makes each field an attribute."""
+    """Python's handle on a kernel struct. ``FIELDS`` names its fields in order; ``build`` is
+    the class's ``@njit(cache=True)`` constructor (``build(values) -> struct``, set where the
+    class is defined). From Python, each field reads as the value the struct holds."""
 
     FIELDS: tuple[str, ...] = ()
+    build: Callable[[tuple[Any, ...]], Any]
 
-    def expose(self, arrays: tuple[Any, ...]) -> None:
-        """Read each field from Python as the array the struct holds."""
-        for name, array in zip(self.FIELDS, arrays, strict=True):
-            object.__setattr__(self, name, array)
+    @classmethod
+    def of(cls, *values: Any, **named: Any) -> Any:
+        """The struct over ``values`` in FIELDS order, or over every field by name (arrays are
+        shared, not copied)."""
+        if named:
+            missing = set(cls.FIELDS) - set(named) or set(named) - set(cls.FIELDS)
+            if values or missing:
+                raise TypeError(
+                    f"{cls.__name__}: give every field once, by name: {sorted(missing)}"
+                )
+            values = tuple(named[name] for name in cls.FIELDS)
+        struct = cls.build(values)
+        for name, value in zip(cls.FIELDS, values, strict=True):
+            object.__setattr__(struct, name, value)
+        return struct
+
+    def replace(self, **changes: Any) -> Any:
+        """A new struct with ``changes`` to some fields (the others shared)."""
+        return type(self).of(*(changes.get(name, getattr(self, name)) for name in self.FIELDS))
 
 
 def _payload(context, builder, struct_type, value):
@@ -71,9 +88,10 @@ def _payload(context, builder, struct_type, value):
     return cgutils.create_struct_proxy(payload_type)(context, builder, ref=pointer)
 
 
-def define_kernel_struct(type_class: type, proxy_class: type) -> None:
+def define_kernel_struct(type_class: type, proxy_class: type[KernelStruct]) -> Callable:
     """Register ``type_class`` (a :class:`KernelStructType`) with numba: its data model, its
-    fields' types and borrowed reads, and boxing to and from ``proxy_class``."""
+    fields' types and borrowed reads, and boxing to and from ``proxy_class``; returns the
+    intrinsic ``pack(values)`` (see :func:`_packer`)."""
     default_manager.register(type_class, models.StructRefModel)
 
     @infer_getattr
@@ -91,6 +109,7 @@ def define_kernel_struct(type_class: type, proxy_class: type) -> None:
         return field
 
     _define_boxing(type_class, proxy_class)
+    return _packer(type_class, proxy_class.FIELDS)
 
 
 def _define_boxing(type_class: type, proxy_class: type) -> None:
@@ -131,7 +150,7 @@ def _define_boxing(type_class: type, proxy_class: type) -> None:
         return NativeValue(struct._getvalue(), cleanup=give_back)
 
 
-def packer(type_class: type, names: tuple[str, ...]) -> Callable:
+def _packer(type_class: type, names: tuple[str, ...]) -> Callable:
     """An intrinsic ``pack(values)``: a new ``type_class`` struct whose fields ``names`` hold
     the tuple ``values`` (each referenced, and released with the struct)."""
 
@@ -161,4 +180,4 @@ def packer(type_class: type, names: tuple[str, ...]) -> Callable:
     return pack
 
 
-__all__ = ["KernelStruct", "KernelStructType", "define_kernel_struct", "packer"]
+__all__ = ["KernelStruct", "KernelStructType", "define_kernel_struct"]

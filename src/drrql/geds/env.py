@@ -239,7 +239,7 @@ class GedsHoseWorld:
     def with_physics(self, physics: int) -> GedsHoseWorld:
         """This world with its ``physics`` code replaced (:data:`drrql.geds.step.GRID_RULES` runs
         the grid's own rules through the GEDS step: the parity tests)."""
-        self.arrays = self.arrays._replace(physics=int(physics))
+        self.arrays = self.arrays.replace(physics=int(physics))
         return self
 
     def _arrays(self, n_samples: int, settle_time: float, tol: float) -> step.GedsArrays:
@@ -256,7 +256,7 @@ class GedsHoseWorld:
             if piece_ctrl
             else np.zeros((2, 1, 2))
         )
-        return step.GedsArrays(
+        return step.GedsArrays.of(
             x=h.x, v=h.v, targets=h.targets, start_x=h.x.copy(), start_targets=h.targets.copy(),
             xi=spline.greville(h.knots, h.params.degree), first=q.first, b1=q.b1, b2=q.b2,
             ws=h.ws, a0=h.a0, k0=h.k0, f_ext=h.f_ext, fixed=h.fixed, att_first=h.att_first,

@@ -11,6 +11,10 @@ from numba import njit
 
 from .energy import potential
 
+#: True and False as numba's non-literal booleans: the literals would compile the energy
+#: functions once more for each combination of the flags they are passed (docs/spec.md §5.3).
+TRUE, FALSE = np.bool_(True), np.bool_(False)
+
 
 @njit(cache=True)
 def band_matvec(band, x, out):
@@ -158,8 +162,8 @@ def implicit_euler(
                 fmax,
                 scratch_g,
                 kn,
-                True,
-                True,
+                TRUE,
+                TRUE,
             )
         a_const[:, :] = (1.0 / (dt * dt) + alpha / dt) * mband + (beta / dt) * kn
         band_matvec(mband, v, mv)  # M v
@@ -197,7 +201,7 @@ def implicit_euler(
                     fmax,
                     grad,
                     band,
-                    True,
+                    TRUE,
                     psd,
                 )
                 for r in range(m):
@@ -243,8 +247,8 @@ def implicit_euler(
                     fmax,
                     scratch_g,
                     bt,
-                    False,
-                    False,
+                    FALSE,
+                    FALSE,
                 )
                 band_matvec(a_const, tmp, scratch_g)
                 for r in range(m):
@@ -313,8 +317,8 @@ def verlet(
         fmax,
         grad,
         band,
-        False,
-        False,
+        FALSE,
+        FALSE,
     )
     for r in range(m):
         acc[r] = 0.0 if fixed[r] else -grad[r]
@@ -341,8 +345,8 @@ def verlet(
             fmax,
             grad,
             band,
-            False,
-            False,
+            FALSE,
+            FALSE,
         )
         for r in range(m):
             acc[r] = 0.0 if fixed[r] else -grad[r]
@@ -411,8 +415,8 @@ def static_solve(
             fmax,
             grad,
             band,
-            True,
-            False,
+            TRUE,
+            FALSE,
         )
         gnorm = 0.0
         for r in range(m):
@@ -441,8 +445,8 @@ def static_solve(
                     fmax,
                     gt,
                     band,
-                    True,
-                    True,
+                    TRUE,
+                    TRUE,
                 )
             if attempt >= 2:
                 dmax = 0.0
@@ -467,8 +471,8 @@ def static_solve(
                     fmax,
                     gt,
                     band,
-                    True,
-                    True,
+                    TRUE,
+                    TRUE,
                 )
                 for r in range(m):
                     band[r, 0] += shift
@@ -512,8 +516,8 @@ def static_solve(
                 fmax,
                 gt,
                 bt,
-                False,
-                False,
+                FALSE,
+                FALSE,
             )
             if et <= e + 1e-4 * t * slope:
                 break

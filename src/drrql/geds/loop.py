@@ -145,11 +145,14 @@ def train_episode(lay, disc_index, start, p, episode, rng, arrays, pend, buffers
         code = next_code
         mark_tip(verts, lay, arrays.tip_seen, arrays.counters)
     if variant == COMMUNICATION_FREE and pend.row[0] >= 0:  # truncation: robot 1's cycle is whole
-        row = geds_row(arrays, variant, verts, code, 0, lay, scratch, w)
-        fl = flags_now(arrays, 0, row, lay, w, verts, 0)
-        allowed = safe_actions(vf, vt, vb, vn, p, verts, 0, fl, lay, disc_index)
-        target = pend.ret[0] + p.bootstrap_discount * max_allowed(q[0, row], allowed)
-        td_update(q, 0, pend.row[0], pend.action[0], target, p, trace_pair, trace_e, trace_len)
+        first = np.int64(0)  # not the literal 0: no extra specialization of the helpers below
+        row = geds_row(arrays, variant, verts, code, first, lay, scratch, w)
+        fl = flags_now(arrays, first, row, lay, w, verts, first)
+        allowed = safe_actions(vf, vt, vb, vn, p, verts, first, fl, lay, disc_index)
+        target = pend.ret[first] + p.bootstrap_discount * max_allowed(q[first, row], allowed)
+        td_update(
+            q, first, pend.row[first], pend.action[first], target, p, trace_pair, trace_e, trace_len
+        )
 
 
 @njit(cache=True)

@@ -35,8 +35,6 @@ A ``none`` move changes nothing and skips the solve.
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 from numba import njit
 
@@ -48,6 +46,7 @@ from ..constants import (
     OUT_OF_BOUNDS_BIT,
     OVERSTRETCH_BIT,
 )
+from ..kernel_struct import KernelStruct, KernelStructType, define_kernel_struct
 from ..rules import (
     encode_state,
     joint_move_into,
@@ -69,59 +68,78 @@ GRID_BITS = OUT_OF_BOUNDS_BIT | COLLISION_BIT
 MOVES, SOLVES, NEWTON_ITERATIONS, UNCONVERGED = range(4)
 
 
-class GedsArrays(NamedTuple):
-    """The GEDS world as compiled code sees it (metres, seconds, newtons)."""
+class GedsArrays(KernelStruct):
+    """The GEDS world as compiled code sees it (metres, seconds, newtons): a kernel struct
+    (one pointer, see :mod:`drrql.kernel_struct`) of arrays and the solve's scalars; build it
+    with ``GedsArrays.of(name=value, …)``."""
 
-    x: np.ndarray  # (2n,) control points now (updated in place)
-    v: np.ndarray  # (2n,) velocities (dynamic mode)
-    targets: np.ndarray  # (N, 2) robots' commanded points now (updated in place)
-    start_x: np.ndarray  # (2n,) the start equilibrium
-    start_targets: np.ndarray  # (N, 2)
-    xi: np.ndarray  # (n,) Greville abscissae (the predictor's weights)
-    first: np.ndarray  # quadrature tables (drrql.geds.spline.gauss_tables)
-    b1: np.ndarray
-    b2: np.ndarray
-    ws: np.ndarray
-    a0: np.ndarray
-    k0: np.ndarray
-    f_ext: np.ndarray
-    fixed: np.ndarray
-    att_first: np.ndarray  # (N,) attachment tables
-    att_b0: np.ndarray
-    robot_k: np.ndarray
-    robot_c: np.ndarray
-    robot_fmax: np.ndarray
-    q_piece: np.ndarray  # (nq,) int64: the piece of each quadrature point
-    piece_rest: np.ndarray  # (N,) rest length of each piece
-    s_first: np.ndarray  # (S,) sample tables: N pieces × spp segments, S = N·spp + 1
-    s_b0: np.ndarray
-    pts: np.ndarray  # (S, 2) scratch: the sampled centreline
-    x_before: np.ndarray  # (2n,) scratch: the shape before the move (crossing retries)
-    targets_before: np.ndarray  # (N, 2) scratch
-    mband: np.ndarray  # banded mass matrix (dynamic mode)
-    elastica: np.ndarray  # (R, piece_ctrl + 1, 2) hinged predictor rows (drrql.geds.elastica)
-    counters: np.ndarray  # (4,) int64: moves, solves, Newton iterations, unconverged solves
-    outcomes: np.ndarray  # (6,) int64: moves by outcome code
-    clock: np.ndarray  # (1,) float64: simulated seconds
-    ES: float
-    EI: float
-    alpha: float
-    beta: float
-    n_pieces: int
-    piece_ctrl: int  # hinged: control-point intervals per piece (spans + degree − 1); 0: smooth
-    spp: int  # sample segments per piece
-    tol: float  # static solve: N on the largest free generalized force
-    max_iter: int
-    max_step: float  # m, the solve's trust region
-    max_strain: float
-    cell: float  # m per grid cell
-    reach: float  # m: a robot's path this close to the centreline touches the hose (its radius)
-    settle_time: float  # s counted per static solve
-    dt: float  # dynamic mode: step, speed tolerance, longest settle
-    v_tol: float
-    max_time: float
-    physics: int
-    flag_source: int
+    FIELDS = (
+        "x",  # (2n,) control points now (updated in place)
+        "v",  # (2n,) velocities (dynamic mode)
+        "targets",  # (N, 2) robots' commanded points now (updated in place)
+        "start_x",  # (2n,) the start equilibrium
+        "start_targets",  # (N, 2)
+        "xi",  # (n,) Greville abscissae (the predictor's weights)
+        "first",  # quadrature tables (drrql.geds.spline.gauss_tables)
+        "b1",
+        "b2",
+        "ws",
+        "a0",
+        "k0",
+        "f_ext",
+        "fixed",
+        "att_first",  # (N,) attachment tables
+        "att_b0",
+        "robot_k",
+        "robot_c",
+        "robot_fmax",
+        "q_piece",  # (nq,) int64: the piece of each quadrature point
+        "piece_rest",  # (N,) rest length of each piece
+        "s_first",  # (S,) sample tables: N pieces × spp segments, S = N·spp + 1
+        "s_b0",
+        "pts",  # (S, 2) scratch: the sampled centreline
+        "x_before",  # (2n,) scratch: the shape before the move (crossing retries)
+        "targets_before",  # (N, 2) scratch
+        "mband",  # banded mass matrix (dynamic mode)
+        "elastica",  # (R, piece_ctrl + 1, 2) hinged predictor rows (drrql.geds.elastica)
+        "counters",  # (4,) int64: moves, solves, Newton iterations, unconverged solves
+        "outcomes",  # (6,) int64: moves by outcome code
+        "clock",  # (1,) float64: simulated seconds
+        "ES",  # float
+        "EI",  # float
+        "alpha",  # float
+        "beta",  # float
+        "n_pieces",  # int
+        "piece_ctrl",  # int: hinged, control-point intervals per piece (spans + degree − 1); 0 smooth
+        "spp",  # int: sample segments per piece
+        "tol",  # float: static solve: N on the largest free generalized force
+        "max_iter",  # int
+        "max_step",  # float, m: the solve's trust region
+        "max_strain",  # float
+        "cell",  # float: m per grid cell
+        "reach",  # float, m: a path this close to the centreline touches it (the hose's radius)
+        "settle_time",  # float, s: counted per static solve
+        "dt",  # float: dynamic mode: step, speed tolerance, longest settle
+        "v_tol",  # float
+        "max_time",  # float
+        "physics",  # int
+        "flag_source",  # int
+    )
+
+
+class GedsArraysType(KernelStructType):
+    """numba's type of :class:`GedsArrays`."""
+
+
+_pack_geds_arrays = define_kernel_struct(GedsArraysType, GedsArrays)
+
+
+@njit(cache=True)
+def _new_geds_arrays(values):
+    return _pack_geds_arrays(values)
+
+
+GedsArrays.build = _new_geds_arrays
 
 
 # --------------------------------------------------------------------------- the hose
@@ -243,7 +261,7 @@ def _loop_heading(verts, k, side):
 
 
 @njit(cache=True)
-def predict(w, old, new, flips=0):
+def predict(w, old, new, flips):
     """Targets of the robots whose cell changed to their new cells, and a guess of the hose
     there: hinged, each piece at a mover on its pinned elastica (the side it bulged to kept, or
     the other one for the pieces whose bit is set in ``flips``); smooth, the movers' pieces
@@ -430,7 +448,7 @@ def hose_bits(lay, w, old, new):
             ):
                 crossing = True
                 break
-    predict(w, old, new)
+    predict(w, old, new, np.int64(0))  # not the literal 0: one specialization
     relax(w)
     if lay.check_crossing and not crossing and curve_self_intersects(sample_curve(w)):
         crossing = True

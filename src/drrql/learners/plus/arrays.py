@@ -8,11 +8,10 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import numpy as np
 from numba import njit
 
 from ...constants import N_ACTIONS
-from ...kernel_struct import KernelStruct, KernelStructType, define_kernel_struct, packer
+from ...kernel_struct import KernelStruct, KernelStructType, define_kernel_struct
 
 #: Exploration codes: the paper's two, and directed (optimism).
 DIRECTED = 2
@@ -60,7 +59,7 @@ class PlusParams(NamedTuple):
 class PlusArrays(KernelStruct):
     """Every array of a drrql-plus learner; axis 0 is the robot (each robot's part is its own).
     Rows are nodes, keyed by state code · N + turn. A kernel struct (one pointer, see
-    :mod:`drrql.kernel_struct`); build it with :meth:`of`."""
+    :mod:`drrql.kernel_struct`); build it with ``of``."""
 
     FIELDS = (
         "keys",  # (N, slots) int64 hash index of node keys
@@ -105,25 +104,20 @@ class PlusArrays(KernelStruct):
         "scratch",  # (2, N + 1, 2) int64 vertex buffers for imagined nodes
     )
 
-    @classmethod
-    def of(cls, *arrays: np.ndarray) -> PlusArrays:
-        """The struct over ``arrays`` (in FIELDS order; shared, not copied)."""
-        struct = _new_plus_arrays(arrays)
-        struct.expose(arrays)
-        return struct
-
 
 class PlusArraysType(KernelStructType):
     """numba's type of :class:`PlusArrays`."""
 
 
-define_kernel_struct(PlusArraysType, PlusArrays)
-_pack_plus_arrays = packer(PlusArraysType, PlusArrays.FIELDS)
+_pack_plus_arrays = define_kernel_struct(PlusArraysType, PlusArrays)
 
 
 @njit(cache=True)
 def _new_plus_arrays(arrays):
     return _pack_plus_arrays(arrays)
+
+
+PlusArrays.build = _new_plus_arrays
 
 
 @njit(cache=True)

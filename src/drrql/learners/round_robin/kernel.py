@@ -52,7 +52,7 @@ from ...explore import (
     schedule,
     select_refcounted,
 )
-from ...kernel_struct import KernelStruct, KernelStructType, define_kernel_struct, packer
+from ...kernel_struct import KernelStruct, KernelStructType, define_kernel_struct
 from ...rules import (
     copy_vertices,
     decode_state_into,
@@ -106,7 +106,7 @@ class RRParams(NamedTuple):
 
 class RRArrays(KernelStruct):
     """Every array of a D-RR-QL-family learner (owners = N robots, or 1 when centralized). A
-    kernel struct (one pointer, see :mod:`drrql.kernel_struct`); build it with :meth:`of`."""
+    kernel struct (one pointer, see :mod:`drrql.kernel_struct`); build it with ``of``."""
 
     FIELDS = (
         "keys",  # (owners, D^N) int32 direct index (row + 1), or (owners, slots) int64 hash
@@ -128,25 +128,20 @@ class RRArrays(KernelStruct):
         "counters",  # (N_COUNTERS,) int64
     )
 
-    @classmethod
-    def of(cls, *arrays: np.ndarray) -> RRArrays:
-        """The struct over ``arrays`` (in FIELDS order; shared, not copied)."""
-        struct = _new_rr_arrays(arrays)
-        struct.expose(arrays)
-        return struct
-
 
 class RRArraysType(KernelStructType):
     """numba's type of :class:`RRArrays`."""
 
 
-define_kernel_struct(RRArraysType, RRArrays)
-_pack_rr_arrays = packer(RRArraysType, RRArrays.FIELDS)
+_pack_rr_arrays = define_kernel_struct(RRArraysType, RRArrays)
 
 
 @njit(cache=True)
 def _new_rr_arrays(arrays):
     return _pack_rr_arrays(arrays)
+
+
+RRArrays.build = _new_rr_arrays
 
 
 class Pending(NamedTuple):
