@@ -144,9 +144,8 @@ class Policy:
             )  # fmt: skip
         return int(
             greedy_action(
-                a.keys, a.rowmap, a.q, a.flags, a.veto_fails, a.veto_tries, a.veto_base,
-                a.veto_noisy, self.learner.params, verts, code, robot, task.layout,
-                task.disc_index, self._scratch, self._rng,
+                a, self.learner.params, verts, code, robot, task.layout, task.disc_index,
+                self._scratch, self._rng,
             )
         )  # fmt: skip
 

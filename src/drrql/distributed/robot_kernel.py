@@ -175,10 +175,7 @@ def truncation(lay, disc_index, p, verts, code, arrays, pend, scratch):
 def greedy_choice(lay, disc_index, p, robot, verts, code, rng, arrays, scratch):
     """Evaluation: the robot's greedy action over its safe actions (ties to the lowest) and the
     executed one after slip; the tables are untouched."""
-    action = greedy_action(
-        arrays.keys, arrays.rowmap, arrays.q, arrays.flags, arrays.veto_fails, arrays.veto_tries,
-        arrays.veto_base, arrays.veto_noisy, p, verts, code, robot, lay, disc_index, scratch, rng,
-    )  # fmt: skip
+    action = greedy_action(arrays, p, verts, code, robot, lay, disc_index, scratch, rng)
     return action, slip_action(action, lay, rng)
 
 

@@ -544,22 +544,21 @@ def train_episodes(
 
 
 @njit(cache=True)
-def greedy_action(
-    keys, rowmap, q, flags, veto_fails, veto_tries, veto_base, veto_noisy, p, verts, code, robot,
-    lay, disc_index, scratch, rng,
-):  # fmt: skip
+def greedy_action(arrays, p, verts, code, robot, lay, disc_index, scratch, rng):
     """The greedy action of robot over its safe actions, ties to the lowest (tables untouched)."""
     owner = owner_of(p.variant, robot)
-    row = find_row(keys, rowmap, owner, key_of(p.variant, code, robot, lay.n_robots))
+    key = key_of(p.variant, code, robot, lay.n_robots)
+    row = find_row(arrays.keys, arrays.rowmap, owner, key)
     if row >= 0:
-        robot_flags = flags[owner, row]
-        values = q[owner, row]
+        robot_flags = arrays.flags[owner, row]
+        values = arrays.q[owner, row]
     else:
         robot_flags = obstacle_flags(verts, robot, lay, scratch)
         values = np.zeros(N_ACTIONS)
     allowed = safe_actions(
-        veto_fails, veto_tries, veto_base, veto_noisy, p, verts, robot, robot_flags, lay, disc_index
-    )
+        arrays.veto_fails, arrays.veto_tries, arrays.veto_base, arrays.veto_noisy, p, verts, robot,
+        robot_flags, lay, disc_index,
+    )  # fmt: skip
     return greedy(values, allowed, rng, LOWEST_TIES)
 
 
@@ -577,11 +576,7 @@ def evaluate_round_robin(lay, disc_index, start, p, max_cycles, rng, arrays):
     moves = 0
     for t in range(max_cycles * n):
         i = t % n
-        action = greedy_action(
-            arrays.keys, arrays.rowmap, arrays.q, arrays.flags, arrays.veto_fails,
-            arrays.veto_tries, arrays.veto_base, arrays.veto_noisy, p, verts, code, i, lay,
-            disc_index, scratch, rng,
-        )  # fmt: skip
+        action = greedy_action(arrays, p, verts, code, i, lay, disc_index, scratch, rng)
         executed = slip_action(action, lay, rng)
         outcome, bits = local_move_into(verts, i, executed, lay, new)
         ret += discount * reward_of(outcome, bits, lay)
