@@ -9,8 +9,9 @@ Eq. 12 or the one-step variants, Safe Soft-Max, traces, the veto records, the le
 authors' departures — is the grid kernel's own numba helpers, called with the learner's
 :class:`~drrql.learners.round_robin.kernel.RRArrays`.
 
-The body is a copy, not a shared function, for the grid kernel's speed (calling or inlining a
-function of ~30 arrays costs more than a grid move); the parity test runs this loop with
+The body is a copy, not a shared function, for the grid kernel's speed: its move is inlined into
+a loop compiled without reference counting, and a move passed in as a function would cost the
+grid loop a call per move, more than the move itself; the parity test runs this loop with
 ``physics = GRID_RULES`` (the hose untouched, the grid's rules inside the step) and checks that
 every array ends exactly as the grid kernel leaves it, for each preset and variant.
 """
