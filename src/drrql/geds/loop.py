@@ -10,8 +10,8 @@ authors' departures — is the grid kernel's own numba helpers, called with the 
 :class:`~drrql.learners.round_robin.kernel.RRArrays`.
 
 The body is a copy, not a shared function, for the grid kernel's speed: its move is inlined into
-a loop compiled without reference counting, and a move passed in as a function would cost the
-grid loop a call per move, more than the move itself; the parity test runs this loop with
+a loop compiled without reference counting, where a move passed in as a function would be an
+indirect call, not inlined, at every move (not measured); the parity test runs this loop with
 ``physics = GRID_RULES`` (the hose untouched, the grid's rules inside the step) and checks that
 every array ends exactly as the grid kernel leaves it, for each preset and variant.
 """
