@@ -9,7 +9,11 @@ compile time. A second child with the now-warm cache gives the time to load from
 
 Wall and CPU seconds are both given: on a shared machine the CPU seconds are the fair number.
 
-Run: ``python benchmarks/bench_cold_start.py [--learner drrql-msav] > docs/benchmarks/cold_start.json``.
+With ``--task geds``, the child runs two training episodes of ``drrql train --task geds`` and
+one evaluation of each policy instead: every kernel a GEDS run calls.
+
+Run: ``python benchmarks/bench_cold_start.py [--learner drrql-msav] [--task geds] >
+docs/benchmarks/cold_start.json``.
 """
 
 from __future__ import annotations
@@ -37,23 +41,34 @@ class Listener(event.Listener):
                         "seconds": time.perf_counter() - start, "depth": len(self.stack)})
 listener = Listener()
 event.register("numba:compile", listener)
+import tempfile
 import drrql  # noqa
 from drrql.config import RunConfig
 from drrql.protocol import warm_up
 t_import = time.perf_counter() - t0; c_import = time.process_time() - c0
-config = RunConfig.from_overrides({"learner": sys.argv[1]}, preset=sys.argv[2])
+learner, preset, task = sys.argv[1:4]
 w0 = time.perf_counter(); wc0 = time.process_time()
-warm_up(config)
+if task == "geds":  # two GEDS training episodes and one evaluation of each policy
+    from drrql.cli import main
+    with tempfile.TemporaryDirectory() as out:
+        main(["train", "--task", "geds", "--learner", learner, "--preset", preset,
+              "--episodes", "2", "--no-progress", "--out", out + "/run",
+              "eval_every=2", "eval_start=2", "eval_episodes=1"])
+else:
+    warm_up(RunConfig.from_overrides({"learner": learner}, preset=preset))
 print(json.dumps({"import_wall_s": t_import, "import_cpu_s": c_import,
                   "warm_up_wall_s": time.perf_counter() - w0,
                   "warm_up_cpu_s": time.process_time() - wc0, "compiles": records}))
 """
 
 
-def child(learner: str, preset: str, cache_dir: str) -> dict:
+def child(learner: str, preset: str, task: str, cache_dir: str) -> dict:
     env = {**os.environ, "NUMBA_CACHE_DIR": cache_dir}
     out = subprocess.run(
-        [sys.executable, "-c", CHILD, learner, preset], env=env, capture_output=True, text=True
+        [sys.executable, "-c", CHILD, learner, preset, task],
+        env=env,
+        capture_output=True,
+        text=True,
     )
     if out.returncode != 0:
         raise RuntimeError(f"the timed child failed:\n{out.stderr[-3000:]}")
@@ -79,15 +94,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--learner", default="drrql-msav")
     parser.add_argument("--preset", default="paper")
+    parser.add_argument("--task", choices=("grid", "geds"), default="grid")
     parser.add_argument("--top", type=int, default=15)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as cache:
-        cold = child(args.learner, args.preset, cache)
-        warm = child(args.learner, args.preset, cache)
+        cold = child(args.learner, args.preset, args.task, cache)
+        warm = child(args.learner, args.preset, args.task, cache)
     own = sorted(exclusive(cold["compiles"]), key=lambda r: -r["own_seconds"])
     out = {
         "learner": args.learner,
         "preset": args.preset,
+        "task": args.task,
         "cold": {k: v for k, v in cold.items() if k != "compiles"},
         "cold_functions_compiled": len(cold["compiles"]),
         "cold_compile_seconds_total": sum(
