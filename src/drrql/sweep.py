@@ -123,8 +123,9 @@ def estimate_text(runs: tuple[RunSpec, ...] | list[RunSpec], workers: int) -> st
     learner's measured cost per episode (``LearnerSpec.episode_seconds``) and
     :data:`RUN_OVERHEAD_SECONDS`, spread over the workers, within :data:`ESTIMATE_RANGE`. The
     costs were measured on the paper's task; runs on another task or under noise are counted and
-    said to be slower, not guessed (measured: 10^4 episodes of drrql-plus's ablations take
-    5.5–30 s on the paper's task, 67–169 s at slip 0.05 and 18–26 min on the 29×29 grid)."""
+    said to be slower, not guessed (measured before the kernel struct: 10^4 episodes of
+    drrql-plus's ablations took 5.5–30 s on the paper's task, 67–169 s at slip 0.05 and 18–26 min
+    on the 29×29 grid)."""
     episodes = sum(r.episodes for r in runs)
     seconds = sum(
         r.episodes * registry.get(r.learner).episode_seconds + RUN_OVERHEAD_SECONDS for r in runs

@@ -68,8 +68,7 @@ def lookahead_action(a, i, root, prefix, allowed, p, p_slip, lay, memo, stack, v
     Depth first on ``stack`` ((2, 1 + (d − 1) · 5^N): rows and levels, the root at the bottom):
     a node's W needs V_{level−1} of every node its chains end on, so a node whose ends are not
     all memoized pushes them and waits; once they are, its W is summed, mixed over the slips,
-    and memoized as V_level = max_c Q_J (the root keeps its Q_J instead). One function for it
-    all: each numba function taking the learner's arrays costs seconds to compile."""
+    and memoized as V_level = max_c Q_J (the root keeps its Q_J instead)."""
     n = lay.n_robots
     top = 0
     stack[0, 0], stack[1, 0] = root, p.joint_lookahead

@@ -39,7 +39,8 @@ from .kernel import (
 
 PLAN_CODES = {"none": PLAN_NONE, "dyna": PLAN_DYNA, "prioritized": PLAN_PRIORITIZED}
 #: The joint lookahead's depth d is cut to N · d ≤ this: its cost grows as 5^(N·d) (chains per
-#: node times nodes), and 5^12 is that of d = 3 at N = 4 (33–45 s for 400 composed rollouts here).
+#: node times nodes), and 5^12 is that of d = 3 at N = 4 (400 composed rollouts took 33–45 s
+#: here, before the kernel struct).
 MAX_LOOKAHEAD_MOVES = 12
 
 
