@@ -246,8 +246,10 @@ def test_fields_are_validated():
         ("caution", 2.0),
         ("imagine_depth", 0),
         ("imagine_depth", 5),
-        ("joint_lookahead", -1),
-        ("joint_lookahead", 4),
+        ("joint_trials", -1),
+        ("joint_trials", 10_001),
+        ("joint_gamma", 0.0),
+        ("joint_gamma", 1.5),
     ):
         with pytest.raises(ConfigError, match=field):
             LearnerConfig(learner="drrql-plus", **{field: value})
@@ -341,7 +343,7 @@ def _composed_at_start(task, setup, **fields):
     actions = np.empty(task.n_robots, dtype=np.int64)
     composed_actions_plus(
         task.layout, task.disc, task.disc_index, agent.params, task.encode(task.start), a,
-        actions, message_buffers(task), agent.lookahead(),
+        actions, message_buffers(task), agent.joint_plan(),
     )  # fmt: skip
     return actions.tolist()
 
@@ -380,12 +382,12 @@ def test_composed_under_noise_keeps_a_move_one_unlikely_slip_would_break():
     stayed (probability 0.02), the tip's move onto (1, 0) is vetoed (a robot is there), in the
     likeliest one (robot 1 moved up, 0.92) it reaches the goal. The tip takes it: an action need
     only be safe in the likeliest predicted state (docs/spec.md §6.4), not in every one. (Eq. 15's
-    choice: robot 1 would otherwise look ahead, as it has seen its action slip.)"""
+    choice: robot 1 would otherwise plan the joint step, as it has seen its action slip.)"""
 
     def slipping(a):
         a.slips[0] = (100, 8)
 
-    chosen = _composed_at_start(VACATE, slipping, simultaneous_safe=False, joint_lookahead=0)
+    chosen = _composed_at_start(VACATE, slipping, simultaneous_safe=False, joint_trials=0)
     assert chosen == [UP, LEFT]
 
 

@@ -124,11 +124,14 @@ class LearnerConfig:
     """drrql-plus with ``imagine``: how many proven moves beyond a real node imagined rows reach
     (1: the nodes one move off; 2: those too, and the nodes one proven move off them; and so on,
     up to 4)."""
-    joint_lookahead: int = 2
-    """drrql-plus's composed policy, once a robot has seen its own action slip: how many joint
-    steps ahead it values each joint command over its own model (0: Eq. 15's one-robot choice;
-    1 … 3; docs/spec.md §6.4). Its cost grows as 5^(N·d): with N robots the depth used is at
-    most 12 // N (2 for five or six robots, 1 from seven on)."""
+    joint_trials: int = 30
+    """drrql-plus's composed policy, once a robot has seen its own action slip and the goal: the
+    trials of its joint planner (real-time dynamic programming over its own model, from the
+    joint step's state) before each of its choices (0: Eq. 15's one-robot choice; docs/spec.md
+    §6.4). Up to six robots (a backup costs 5^N); beyond, Eq. 15."""
+    joint_gamma: float = 0.999
+    """drrql-plus: the joint planner's discount per local move (near 1, so that a plan weighs a
+    joint step's risk of breaking the hose against the goal, not against a step's delay)."""
     memory_budget_gb: float = 4.0
     """drrql-plus: the most GiB its arrays may hold (allocated capacity included). Training
     stops with a MemoryBudgetError naming this field before a growth would pass it, so a task
@@ -172,6 +175,7 @@ class LearnerConfig:
             ("epsilon0", 0.0, 1.0, False),
             ("epsilon_min", 0.0, 1.0, False),
             ("plan_gamma", 0.0, 1.0, True),
+            ("joint_gamma", 0.0, 1.0, True),
             ("plan_threshold", 0.0, 1.0, False),
             ("optimism", 0.0, 1.0, False),
             ("caution", 0.0, 1.0, False),
@@ -289,7 +293,7 @@ INTEGER_BOUNDS = (
     ("max_traces", 1, 1_000_000),
     ("plan_budget", 0, 100_000),
     ("imagine_depth", 1, 4),
-    ("joint_lookahead", 0, 3),
+    ("joint_trials", 0, 10_000),
     ("episodes", 1, 1_000_000_000),
     ("eval_start", 1, 1_000_000_000),
     ("eval_every", 1, 1_000_000_000),

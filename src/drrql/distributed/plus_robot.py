@@ -22,7 +22,7 @@ import numpy as np
 from ..constants import N_ACTIONS, OK
 from ..learners.plus.arrays import row_headroom
 from ..learners.plus.greedy import compose_robot_plus, greedy_plus
-from ..learners.plus.joint import lookahead_buffers
+from ..learners.plus.joint_plan import joint_plan
 from ..learners.plus.kernel import (
     forget_visits,
     learn_move,
@@ -70,10 +70,9 @@ class PlusRobot(Robot):
         size = self.buffers_size()
         out = (np.empty(size, dtype=np.int64), np.empty(size), np.empty(size, dtype=np.bool_))
         rows, safe = np.empty(1, dtype=np.int64), np.empty(1, dtype=np.int64)
-        memos, stack, scores = lookahead_buffers(self.n, p.joint_lookahead, 1)
         compose_robot_plus(
             lay, self.disc, di, p, i, a, verts, np.int64(code), np.zeros(self.n, dtype=np.int64),
-            message, 1, out, rows, safe, new, self.scratch, (memos[i], stack, scores),
+            message, 1, out, rows, safe, new, self.scratch, joint_plan(self.n, 0),
         )  # fmt: skip
 
     # ------------------------------------------------------------------ training
@@ -151,9 +150,8 @@ class PlusRobot(Robot):
         safe = np.empty(max(m, 1), dtype=np.int64)
         prefix = np.zeros(self.n, dtype=np.int64)
         prefix[: len(commands)] = commands
-        memos, stack, scores = self.learner.lookahead()
         return compose_robot_plus(
             self.lay, self.disc, self.disc_index, self.p, self.index, self.arrays, self.verts,
             np.int64(self.code), prefix, message, m, out, rows, safe, np.empty_like(self.verts),
-            self.scratch, (memos[self.index], stack, scores),
+            self.scratch, self.learner.joint_plan(),
         )  # fmt: skip

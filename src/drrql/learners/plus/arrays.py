@@ -44,7 +44,8 @@ class PlusParams(NamedTuple):
     on_policy_noise: bool  # once its own action slipped: after the goal, act on Q^e
     greedy_unseen: bool  # greedy policy at a node without a row: value the proven moves
     simultaneous_safe: bool  # composed: an action must pass the collision module at the start too
-    joint_lookahead: int  # composed, once noise was seen: joint steps of lookahead (0: Eq. 15)
+    joint_trials: int  # composed, once noise and the goal were seen: planner trials per choice
+    joint_gamma: float  # the joint planner's discount per local move
     infer_safe: bool  # fill entries the robot's own vetoes prove safe (displacement model)
     exploration: int
     temp0: float

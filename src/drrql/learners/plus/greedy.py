@@ -26,7 +26,7 @@ from ...vetoes import COLLISION_MODULE, allowed_actions, key_allowed, module_key
 from ..round_robin.compose import add_entry
 from ..round_robin.kernel import UTS_CODE
 from .arrays import ALL_ACTIONS, TERMINAL, UNKNOWN
-from .joint import lookahead_action
+from .joint_plan import planned_action
 from .kernel import displaced_code
 from .values import node_values, slip_estimate, task_value
 
@@ -165,7 +165,7 @@ def evaluate_round_robin_plus(lay, disc_index, start, p, max_cycles, rng, a):
 @njit(cache=True)
 def compose_robot_plus(
     lay, disc, disc_index, p, i, a, start, code0, prefix, message, m, out, rows, safe, verts,
-    scratch, look,
+    scratch, plan,
 ):  # fmt: skip
     """Robot i's part of the composed joint action (Eq. 15, as :mod:`..round_robin.compose`)
     with drrql-plus's prediction (:func:`predict_executed`) and, at a predicted state robot i has
@@ -182,11 +182,11 @@ def compose_robot_plus(
     (``none``) when its composed action fails its collision module in ``start``: the robots
     move at once, so the ones composed before it may not have left their cells yet.
 
-    With ``joint_lookahead`` d > 0, once robot i has seen its own action slip and has a row for
-    the start node (``code0``, turn 0), it chooses instead by the joint lookahead of
-    :mod:`.joint` among the same actions (safe in the likeliest state, and at the start with
-    ``simultaneous_safe``), given its predecessors' commands (``prefix``); ``look`` holds its
-    memo, stack and value buffers. Either way the message it sends on predicts its action."""
+    With ``joint_trials`` > 0, once robot i has seen its own action slip and the goal, it
+    chooses instead by its joint planner (:mod:`.joint_plan`, ``plan``) among the same actions
+    (safe in the likeliest state, and at the start with ``simultaneous_safe``), given its
+    predecessors' commands (``prefix``), at the step's state ``code0``. Either way the message
+    it sends on predicts its action."""
     codes, probs, terminal = message
     codes2, probs2, terminal2 = out
     n = lay.n_robots
@@ -223,25 +223,21 @@ def compose_robot_plus(
         start_safe = key_allowed(
             a.veto_fails, a.veto_tries, i, key, p.veto_threshold, p.veto_z, a.veto_noisy[i]
         )
-    best = np.int64(NONE)  # not the literal: one specialization of the callees
-    root = -1
+    best = np.int64(-1)  # not the literal: one specialization of the callees
     p_slip = slip_estimate(a, i)
-    if live > 0 and p.joint_lookahead > 0 and p_slip > 0.0:
-        root = find_row(a.keys, a.rowmap, i, code0 * n)
-    if root >= 0:
-        memo, stack, scores = look
-        best = lookahead_action(
-            a, i, root, prefix, allowed & start_safe, p, p_slip, lay, memo, stack, scores
-        )
-    elif live > 0:
-        top = -np.inf
-        for b in range(N_ACTIONS):
-            if allowed >> b & 1 and values[b] > top:
-                top, best = values[b], b
-        if top <= 0.0 and allowed >> NONE & 1 and values[NONE] == top:
-            best = NONE  # no route to the goal known: a blind move is not worth a joint step
-        if not (start_safe >> best & 1):
-            best = NONE
+    if live > 0 and p.joint_trials > 0 and p_slip > 0.0 and a.goal_cell[i] >= 0:
+        best = planned_action(a, plan, i, code0, prefix, allowed & start_safe, p, p_slip, lay)
+    if best < 0:
+        best = NONE
+        if live > 0:
+            top = -np.inf
+            for b in range(N_ACTIONS):
+                if allowed >> b & 1 and values[b] > top:
+                    top, best = values[b], b
+            if top <= 0.0 and allowed >> NONE & 1 and values[NONE] == top:
+                best = NONE  # no route to the goal known: a blind move is not worth a joint step
+            if not (start_safe >> best & 1):
+                best = NONE
     m2 = np.int64(0)
     for j in range(m):
         if terminal[j]:
@@ -255,12 +251,10 @@ def compose_robot_plus(
 
 
 @njit(cache=True)
-def composed_actions_plus(lay, disc, disc_index, p, code0, a, actions, buffers, look):
+def composed_actions_plus(lay, disc, disc_index, p, code0, a, actions, buffers, plan):
     """The composed joint action at ``code0``: :func:`compose_robot_plus` for each robot in
-    turn, each on the message of the one before (``look``: each robot's lookahead memo, and the
-    stack and value buffers)."""
+    turn, each on the message of the one before (``plan``: the robots' joint planners)."""
     codes, probs, terminal, codes2, probs2, terminal2, rows, verts, scratch = buffers
-    memos, stack, scores = look
     codes[0], probs[0], terminal[0] = code0, 1.0, False
     m = np.int64(1)
     start = np.empty_like(verts)
@@ -270,7 +264,7 @@ def composed_actions_plus(lay, disc, disc_index, p, code0, a, actions, buffers, 
     for i in range(lay.n_robots):
         actions[i], m2 = compose_robot_plus(
             lay, disc, disc_index, p, i, a, start, code0, actions, message, m, out, rows, safe,
-            verts, scratch, (memos[i], stack, scores),
+            verts, scratch, plan,
         )  # fmt: skip
         for j in range(m2):
             codes[j], probs[j], terminal[j] = codes2[j], probs2[j], terminal2[j]
@@ -278,7 +272,7 @@ def composed_actions_plus(lay, disc, disc_index, p, code0, a, actions, buffers, 
 
 
 @njit(cache=True)
-def evaluate_composed_plus(lay, disc, disc_index, start, p, max_steps, rng, a, buffers, look):
+def evaluate_composed_plus(lay, disc, disc_index, start, p, max_steps, rng, a, buffers, plan):
     """One episode of the composed joint policy (:func:`composed_actions_plus`): (return
     Σ γ^{N·j} r_j, outcome, joint steps)."""
     n = lay.n_robots
@@ -290,7 +284,7 @@ def evaluate_composed_plus(lay, disc, disc_index, start, p, max_steps, rng, a, b
     ret, discount, outcome, steps = 0.0, 1.0, OK, 0
     for _ in range(max_steps):
         code = encode_state(verts, lay, disc_index)
-        composed_actions_plus(lay, disc, disc_index, p, code, a, actions, buffers, look)
+        composed_actions_plus(lay, disc, disc_index, p, code, a, actions, buffers, plan)
         for r in range(n):
             executed[r] = slip_action(actions[r], lay, rng)
         outcome, bits = joint_move_into(verts, executed, lay, new)

@@ -155,16 +155,25 @@ def set_safe(a, i, row, verts, p, lay, disc_index):
             fails, tries, a.veto_base, turn, verts, np.int64(a.flags[i, row]), lay, disc_index,
             p.veto_threshold, p.veto_z, a.veto_noisy[i],
         )  # fmt: skip
-    keys = module_keys(verts, turn, a.flags[i, row], lay, disc_index, a.veto_base)
+    a.proven[i, row] = proven_moves(
+        fails, tries, a.veto_base, turn, verts, np.int64(a.flags[i, row]), lay, disc_index
+    )
+
+
+@njit(cache=True, inline="always")
+def proven_moves(fails, tries, base, mover, verts, flags, lay, disc_index) -> int:
+    """The actions whose every veto pair the mover's modules (``fails``, ``tries``) have seen
+    succeed in ``verts``; ``none`` always."""
+    keys = module_keys(verts, mover, flags, lay, disc_index, base)
     proven = 1 << (N_ACTIONS - 1)
     for b in range(N_ACTIONS - 1):
         ok = True
         for m in range(len(keys)):
-            if tries[turn, keys[m], b] <= fails[turn, keys[m], b]:
+            if tries[mover, keys[m], b] <= fails[mover, keys[m], b]:
                 ok = False
         if ok:
             proven |= 1 << b
-    a.proven[i, row] = proven
+    return proven
 
 
 @njit(cache=True, inline="always")

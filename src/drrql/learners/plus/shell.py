@@ -22,7 +22,7 @@ from ..base import TrainingRecord
 from ..round_robin.compose import message_buffers
 from .arrays import row_headroom
 from .greedy import evaluate_composed_plus, evaluate_round_robin_plus
-from .joint import lookahead_buffers
+from .joint_plan import EXPANSION_BYTES, MAX_PLAN_ROBOTS, JointPlan, joint_plan
 from .kernel import (
     DIRECTED,
     EDGES_PER_MOVE,
@@ -38,10 +38,6 @@ from .kernel import (
 )
 
 PLAN_CODES = {"none": PLAN_NONE, "dyna": PLAN_DYNA, "prioritized": PLAN_PRIORITIZED}
-#: The joint lookahead's depth d is cut to N · d ≤ this: its cost grows as 5^(N·d) (chains per
-#: node times nodes), and 5^12 is that of d = 3 at N = 4 (400 composed rollouts took 33–45 s
-#: here, before the kernel struct).
-MAX_LOOKAHEAD_MOVES = 12
 
 
 def make_plus_params(task: Any, cfg: Any) -> PlusParams:
@@ -73,7 +69,8 @@ def make_plus_params(task: Any, cfg: Any) -> PlusParams:
         infer_safe=cfg.infer_safe,
         greedy_unseen=cfg.greedy_unseen,
         simultaneous_safe=cfg.simultaneous_safe,
-        joint_lookahead=min(cfg.joint_lookahead, MAX_LOOKAHEAD_MOVES // task.n_robots),
+        joint_gamma=cfg.joint_gamma,
+        joint_trials=cfg.joint_trials if task.n_robots <= MAX_PLAN_ROBOTS else 0,
         exploration=exploration,
         temp0=temp0,
         temp_min=temp_min,
@@ -143,7 +140,7 @@ class PlusLearner(TrainingRecord):
         self.veto_noisy = np.zeros(n, dtype=np.bool_)
         self.scratch = np.empty((2, *task.start_vertices.shape), dtype=task.start_vertices.dtype)
         self._new_record(task)
-        self._look: tuple[np.ndarray, ...] | None = None  # the lookahead's memo (see lookahead)
+        self._plan: JointPlan | None = None  # the joint planner (see joint_plan)
 
     def arrays(self) -> PlusArrays:
         """The kernels' view of every array (fetch again after the tables grew)."""
@@ -210,18 +207,17 @@ class PlusLearner(TrainingRecord):
             )  # fmt: skip
 
     def models_changed(self) -> None:
-        """Drop the lookahead's memo: the robots' models are about to change."""
-        self._look = None
+        """Drop the joint planner's values: the robots' models are about to change."""
+        self._plan = None
 
-    def lookahead(self) -> tuple[np.ndarray, ...]:
-        """The composed policy's lookahead buffers (:mod:`.joint`), whose memo holds until
-        :meth:`models_changed` (training, loading); a single row when no robot can ever look
-        ahead (no lookahead, or no noise)."""
-        depth = self.params.joint_lookahead
-        rows = self.table.row_capacity if depth > 0 and self.task.slip > 0.0 else 1
-        if self._look is None or self._look[0].shape[2] != rows:
-            self._look = lookahead_buffers(self.task.n_robots, depth, rows)
-        return self._look
+    def joint_plan(self) -> JointPlan:
+        """The composed policy's joint planners (:mod:`.joint_plan`), kept until
+        :meth:`models_changed`; a store of one node when no robot can plan (no trials, or no
+        noise)."""
+        if self._plan is None:
+            used = self.params.joint_trials > 0 and self.task.slip > 0.0
+            self._plan = joint_plan(self.task.n_robots, EXPANSION_BYTES if used else 0)
+        return self._plan
 
     def evaluate(
         self, policy: str, max_cycles: int, rng: np.random.Generator
@@ -236,7 +232,7 @@ class PlusLearner(TrainingRecord):
         if policy == "composed":
             return evaluate_composed_plus(
                 task.layout, task.disc, task.disc_index, task.start_vertices, self.params,
-                max_cycles, rng, self.arrays(), message_buffers(task), self.lookahead(),
+                max_cycles, rng, self.arrays(), message_buffers(task), self.joint_plan(),
             )  # fmt: skip
         raise ValueError(f"policy: {policy!r} is not allowed; choose round_robin or composed")
 
