@@ -124,7 +124,7 @@ class LearnerConfig:
     """drrql-plus with ``imagine``: how many proven moves beyond a real node imagined rows reach
     (1: the nodes one move off; 2: those too, and the nodes one proven move off them; and so on,
     up to 4)."""
-    joint_trials: int = 30
+    joint_trials: int = 100
     """drrql-plus's composed policy, once a robot has seen its own action slip and the goal: the
     trials of its joint planner (real-time dynamic programming over its own model, from the
     joint step's state) before each of its choices (0: Eq. 15's one-robot choice; docs/spec.md
@@ -412,6 +412,8 @@ class RunConfig:
                 task_changes[key] = value
             elif key in learner_names_:
                 learner_changes[key] = value
+            elif key in RETIRED_FIELDS:
+                raise ConfigError(key, f"retired; {RETIRED_FIELDS[key]}")
             else:
                 raise ConfigError(
                     key, "unknown field; allowed: " + ", ".join(sorted(task_names | learner_names_))
@@ -437,7 +439,15 @@ class RunConfig:
         if unknown:
             raise ConfigError(sorted(unknown)[0], "unknown key; allowed: preset, task, learner")
         flat = {**data.get("task", {}), **data.get("learner", {})}
+        for name in RETIRED_FIELDS:  # a config saved by an earlier version
+            flat.pop(name, None)
         return cls(preset=data.get("preset", "paper")).with_overrides(flat)
+
+
+#: Fields of earlier versions: a saved config drops them, a new one naming them is an error.
+RETIRED_FIELDS = {
+    "joint_lookahead": "drrql-plus's composed policy now plans by joint_trials (docs/spec.md §6.4)",
+}
 
 
 def _plain(value: Any) -> Any:

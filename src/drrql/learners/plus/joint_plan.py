@@ -71,6 +71,7 @@ class JointPlan(KernelStruct):
         "size",  # (N,) int64 nodes used
         "code",  # (N, nodes) int64 the node's state code
         "value",  # (N, nodes) float64 V_J
+        "command",  # (N, nodes) int64 the joint command of highest Q_J at its last backup
         "place",  # (N, nodes) int32 the node's place in the store (−1: not expanded)
         "places_used",  # (N,) int64
         "successor",  # (N, places, 5^N) int32 the node a chain runs to (−1: it ends the episode)
@@ -116,6 +117,7 @@ def joint_plan(n_robots: int, expansion_bytes: int) -> JointPlan:
         size=np.zeros(n_robots, dtype=np.int64),
         code=np.zeros((n_robots, nodes), dtype=np.int64),
         value=np.zeros((n_robots, nodes)),
+        command=np.zeros((n_robots, nodes), dtype=np.int64),
         place=np.full((n_robots, nodes), -1, dtype=np.int32),
         places_used=np.zeros(n_robots, dtype=np.int64),
         successor=np.empty((n_robots, places, width), dtype=np.int32),
@@ -304,7 +306,9 @@ def backup(a, plan, i, node, p, p_slip, lay) -> bool:
         if target >= 0:
             scores[j] += gamma_n * plan.value[i, target]
     slip_mix(scores, lay.n_robots, p_slip)
-    plan.value[i, node] = scores.max()
+    best = np.argmax(scores)
+    plan.command[i, node] = best
+    plan.value[i, node] = scores[best]
     return True
 
 
@@ -313,16 +317,18 @@ def backup(a, plan, i, node, p, p_slip, lay) -> bool:
 
 @njit(cache=True)
 def trial(a, plan, i, root, p, p_slip, lay):
-    """One RTDP trial from ``root``: greedy on Q_J (ties to the lowest joint command), each
-    robot's digit executed as a uniform action with probability p̂ (robot i's generator),
-    until the chain ends the episode, a node cannot be expanded or :data:`TRIAL_STEPS`; then
-    the path is backed up again, last node first."""
+    """One RTDP trial from ``root``: at each node the command of highest Q_J at its last
+    backup (a node is backed up when first expanded), each robot's digit executed as a uniform
+    action with probability p̂ (robot i's generator), until the chain ends the episode, a node
+    cannot be expanded or :data:`TRIAL_STEPS`; then the path is backed up, last node first."""
     n = lay.n_robots
     node, steps = root, 0
-    while steps < TRIAL_STEPS and backup(a, plan, i, node, p, p_slip, lay):
+    while steps < TRIAL_STEPS:
+        if plan.place[i, node] < 0 and not backup(a, plan, i, node, p, p_slip, lay):
+            break
         plan.path[steps] = node
         steps += 1
-        command = np.argmax(plan.scores)
+        command = plan.command[i, node]
         executed, scale = 0, 1
         for _ in range(n):
             b = command // scale % N_ACTIONS
