@@ -22,12 +22,12 @@ from ...rules import (
     valid_obstacle_flags,
 )
 from ...tables import find_row
-from ...vetoes import COLLISION_MODULE, allowed_actions, key_allowed, module_keys
+from ...vetoes import COLLISION_MODULE, allowed_actions, key_allowed
 from ..round_robin.compose import add_entry
 from ..round_robin.kernel import UTS_CODE
 from .arrays import ALL_ACTIONS, TERMINAL, UNKNOWN
 from .joint_plan import planned_action
-from .kernel import displaced_code
+from .kernel import displaced_code, proven_moves
 from .values import node_values, slip_estimate, task_value
 
 
@@ -89,17 +89,13 @@ def unseen_node_values(a, i, verts, code, p, lay, disc_index, scratch, values) -
     values[:] = 0.0
     if not p.greedy_unseen:
         return allowed
-    keys = module_keys(verts, i, flags, lay, disc_index, a.veto_base)
+    proven = proven_moves(a.veto_fails, a.veto_tries, a.veto_base, i, verts, flags, lay, disc_index)
     p_slip = slip_estimate(a, i)
     goal = a.goal_cell[i]
     for b in range(N_ACTIONS):
         if not (allowed >> b & 1):
             continue
-        proven = True
-        for m in range(len(keys)):
-            if b != NONE and a.veto_tries[i, keys[m], b] <= a.veto_fails[i, keys[m], b]:
-                proven = False
-        if not proven:
+        if not (proven >> b & 1):
             values[b] = lay.violation_reward  # it may fail (kernel.task_value)
             continue
         if goal >= 0 and i == n - 1 and b != NONE:
