@@ -259,7 +259,9 @@ def expand(a, plan, i, node, p, p_slip, lay) -> bool:
     _collision_proven(a, plan, i, lay)
     codes, digits = plan.chain_code, plan.chain_digit
     codes[0], digits[0] = plan.code[i, node], 0
-    level, base, scale = 0, 0, 1  # base: the joint index of the digits before ``level``
+    # base: the joint index of the digits before ``level``; int64, not literals: numba would
+    # first compile model_step for a literal mover 0
+    level, base, scale = np.int64(0), np.int64(0), np.int64(1)
     while level >= 0:
         b = digits[level]
         if b == N_ACTIONS:  # every action of this move done: back to the previous one
