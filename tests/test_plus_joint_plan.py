@@ -275,7 +275,7 @@ def test_planned_evaluations_repeat_from_a_fresh_planner():
 def test_the_planner_stops_where_the_joint_commands_explode():
     """Up to six robots (a backup costs 5^N); seven compose by Eq. 15."""
     six = HoseTask(start=[(1, 2), (3, 1), (2, 3), (2, 5), (4, 6), (6, 5)])
-    assert plus(six).params.joint_trials == 100
+    assert plus(six).params.joint_trials == 30
     seven = HoseTask(start=[(k, 0) for k in range(1, 8)])
     assert plus(seven).params.joint_trials == 0
 

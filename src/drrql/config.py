@@ -124,7 +124,7 @@ class LearnerConfig:
     """drrql-plus with ``imagine``: how many proven moves beyond a real node imagined rows reach
     (1: the nodes one move off; 2: those too, and the nodes one proven move off them; and so on,
     up to 4)."""
-    joint_trials: int = 100
+    joint_trials: int = 30
     """drrql-plus's composed policy, once a robot has seen its own action slip and the goal: the
     trials of its joint planner (real-time dynamic programming over its own model, from the
     joint step's state) before each of its choices (0: Eq. 15's one-robot choice; docs/spec.md
