@@ -294,3 +294,16 @@ def test_a_new_node_starts_at_the_robots_round_robin_value():
     assert plan.value[0, node] == node_values(a, 0, row, p, p_slip, lay)[0]
     unseen = next(c for c in range(10**6) if agent.table.row(0, c * task.n_robots) < 0)
     assert plan.value[0, node_of(a, plan, 0, unseen, p, p_slip, lay)] == 0.0
+
+
+def test_the_retired_lookahead_field():
+    """A config saved with ``joint_lookahead`` (an earlier version's) loads without it; a new
+    config naming it is an error that names the field and its replacement."""
+    from drrql.config import RunConfig
+    from drrql.errors import ConfigError
+
+    saved = RunConfig.from_overrides({"learner": "drrql-plus"}).to_dict()
+    saved["learner"]["joint_lookahead"] = 2
+    assert RunConfig.from_dict(saved).learner.joint_trials == 30
+    with pytest.raises(ConfigError, match="joint_lookahead.*joint_trials"):
+        RunConfig.from_overrides({"learner": "drrql-plus", "joint_lookahead": 2})
