@@ -24,9 +24,10 @@ safe in the step's start state counts as a violation too. So the planner needs n
 state: it plans through the states the modules generalize to, where slips push the hose.
 
 Before each of its composed choices, robot i runs ``joint_trials`` trials from the step's state:
-from each node greedily on Q_J (ties to the lowest joint command), the executed actions drawn
-from its slip model with its own generator, until the chain ends the episode or after
-:data:`TRIAL_STEPS` joint steps, each node backed up on the way and again on the way back. It
+at each node the joint command of highest Q_J at the node's last backup (a node is backed up
+when first expanded; ties to the lowest joint command), the executed actions drawn from its
+slip model with its own generator, until the chain ends the episode or after
+:data:`TRIAL_STEPS` joint steps; then every node of the trial is backed up, the last first. It
 then takes its digit of the best command whose first i digits are its predecessors' commands.
 A node's expanded chains (5^N successors and returns) and every V_J are kept until the model
 changes (:meth:`.shell.PlusLearner.models_changed`); once the store is full no node is
