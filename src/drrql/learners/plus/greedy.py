@@ -1,5 +1,6 @@
 """drrql-plus's greedy policies (docs/spec.md §6): the round-robin one and the composed joint
-policy (Eq. 15 with the learned executed-action model, :func:`predict_executed`). At a node a
+policy (Eq. 15 with the learned executed-action model, :func:`predict_executed`; under noise the
+joint planner of :mod:`.joint_plan`). At a node a
 robot has no row for, each move its vetoes prove safe is valued by where it leads
 (:func:`unseen_node_values`) instead of 0 for every action.
 """

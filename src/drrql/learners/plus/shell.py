@@ -2,8 +2,9 @@
 
 Evaluation follows the D-RR-QL family's kernels: the round-robin greedy policy is the argmax of
 Q^e over the safe actions (ties to the lowest), and the composed joint policy is Eq. 15 with the
-robot's one-move model (stochastic when noise was seen); at a node a robot has no row for, the
-actions its vetoes prove safe are valued by where their displacement leads (kernel).
+robot's one-move model, or, once a robot has seen its action slip and the goal, its joint
+planner (:mod:`.joint_plan`); at a node a robot has no row for, the actions its vetoes prove
+safe are valued by where their displacement leads (:mod:`.greedy`).
 """
 
 from __future__ import annotations
