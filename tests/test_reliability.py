@@ -812,10 +812,13 @@ def _group_alive(pgid: int) -> list[int]:
 class Sweep:
     """``python -m drrql ARGS`` in its own process group; killed with it in any case."""
 
-    def __init__(self, args: list[str], cwd: Path, *, sigint_ignored: bool = False) -> None:
+    def __init__(
+        self, args: list[str], cwd: Path, *, sigint_ignored: bool = False, env: dict | None = None
+    ) -> None:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "drrql", *args],
             cwd=cwd,
+            env=env,
             start_new_session=True,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -888,9 +891,11 @@ def test_pool_sweep_interrupted_by_the_process_group(paper_straight, tmp_path, s
     toml, straight = paper_straight
     out = tmp_path / "out"
     args = ["experiment", str(toml), "--out", str(out), "--workers", "2", "--no-progress"]
-    sweep = Sweep([*args, "--checkpoint-every", "500"], tmp_path)
+    # twice: while the workers compile (an empty numba cache), too busy to stop in time
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cold")} if len(signals) == 2 else None
+    sweep = Sweep([*args, "--checkpoint-every", "500"], tmp_path, env=env)
     try:
-        if len(signals) == 2:  # while the workers still start: too busy to stop in time
+        if len(signals) == 2:
             _wait_for(lambda: (out / "experiment.json").exists())
             time.sleep(0.5)
         else:
