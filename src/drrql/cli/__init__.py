@@ -78,7 +78,12 @@ def _on_sigterm(signum: int, frame: Any) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the ``drrql`` command line; returns the exit status (see the module docstring)."""
+    """Run the ``drrql`` command line; returns the exit status (see the module docstring).
+
+    Without ``argv`` (the ``drrql`` program, or ``python -m drrql``) the process is about to
+    exit with that status, so SIGINT and SIGTERM are then ignored: a Ctrl-C while the
+    interpreter shuts down (joining a sweep's workers) would otherwise turn the status into
+    death by that signal. With ``argv`` the caller's handlers are restored."""
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -116,8 +121,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     finally:
         if old_term is not None:
-            signal.signal(signal.SIGINT, old_int)
-            signal.signal(signal.SIGTERM, old_term)
+            exiting = argv is None
+            signal.signal(signal.SIGINT, signal.SIG_IGN if exiting else old_int)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN if exiting else old_term)
 
 
 if __name__ == "__main__":
