@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ...constants import ACTION_DELTAS, N_ACTIONS, NONE, OK
+from ...constants import N_ACTIONS, NONE, OK
 from ...explore import LOWEST_TIES, greedy
 from ...rules import (
     copy_vertices,
@@ -29,7 +29,7 @@ from ..round_robin.kernel import UTS_CODE
 from .arrays import ALL_ACTIONS, TERMINAL, UNKNOWN
 from .joint_plan import planned_action
 from .kernel import displaced_code, proven_moves
-from .values import node_values, slip_estimate, task_value
+from .values import cell_index, node_values, slip_estimate, task_value, tip_reaches_goal
 
 
 @njit(cache=True)
@@ -92,19 +92,16 @@ def unseen_node_values(a, i, verts, code, p, lay, disc_index, scratch, values) -
         return allowed
     proven = proven_moves(a.veto_fails, a.veto_tries, a.veto_base, i, verts, flags, lay, disc_index)
     p_slip = slip_estimate(a, i)
-    goal = a.goal_cell[i]
+    tip = cell_index(verts[n, 0], verts[n, 1], lay)
     for b in range(N_ACTIONS):
         if not (allowed >> b & 1):
             continue
         if not (proven >> b & 1):
             values[b] = lay.violation_reward  # it may fail (kernel.task_value)
             continue
-        if goal >= 0 and i == n - 1 and b != NONE:
-            x = verts[n, 0] + ACTION_DELTAS[b, 0]
-            y = verts[n, 1] + ACTION_DELTAS[b, 1]
-            if (x + lay.half_width) * (2 * lay.half_height + 1) + y + lay.half_height == goal:
-                values[b] = lay.goal_reward
-                continue
+        if tip_reaches_goal(a, i, tip, i, b, lay):
+            values[b] = lay.goal_reward
+            continue
         moved = displaced_code(a, code, i, b)
         if moved < 0:
             continue

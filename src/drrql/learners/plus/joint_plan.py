@@ -39,14 +39,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ...constants import ACTION_DELTAS, N_ACTIONS, NONE
+from ...constants import N_ACTIONS, NONE
 from ...kernel_struct import KernelStruct, KernelStructType, define_kernel_struct
 from ...rules import decode_state_into, valid_obstacle_flags
 from ...tables import EMPTY, find_or_insert, find_row
 from ...vetoes import COLLISION_MODULE
 from .arrays import TERMINAL, UNKNOWN
 from .kernel import displaced_code, proven_moves
-from .values import cell_xy, node_values
+from .values import cell_index, node_values, tip_reaches_goal
 
 #: The most joint steps of one trial (the paper's task needs 11 without slips).
 TRIAL_STEPS = 60
@@ -157,13 +157,6 @@ def _mover_vetoes(a, i, mover):
     return a.team_fails[i], a.team_tries[i]
 
 
-@njit(cache=True, inline="always")
-def _tip_cell(verts, lay) -> int:
-    tip = verts.shape[0] - 1
-    height = 2 * lay.half_height + 1
-    return (verts[tip, 0] + lay.half_width) * height + verts[tip, 1] + lay.half_height
-
-
 @njit(cache=True)
 def model_step(a, i, code, mover, b, lay, verts, scratch):
     """(next state code, reward, ends): robot i's model of ``mover`` executing b in ``code`` —
@@ -184,16 +177,12 @@ def model_step(a, i, code, mover, b, lay, verts, scratch):
         fails, tries = _mover_vetoes(a, i, mover)
         flags = valid_obstacle_flags(verts, mover, lay, scratch)
         proven = proven_moves(fails, tries, a.veto_base, mover, verts, flags, lay, a.disc_index)
-        tip = _tip_cell(verts, lay)
+        tip = cell_index(verts[n, 0], verts[n, 1], lay)
     moved = displaced_code(a, code, mover, b) if proven >> b & 1 else np.int64(-1)
     if moved < 0:
         return np.int64(-1), np.float64(lay.violation_reward), True
-    if mover == n - 1 and b != NONE and a.goal_cell[i] >= 0:
-        x, y = cell_xy(tip, lay)
-        x += ACTION_DELTAS[b, 0]
-        y += ACTION_DELTAS[b, 1]
-        if (x + lay.half_width) * (2 * lay.half_height + 1) + y + lay.half_height == a.goal_cell[i]:
-            return np.int64(-1), np.float64(lay.goal_reward), True
+    if tip_reaches_goal(a, i, tip, mover, b, lay):
+        return np.int64(-1), np.float64(lay.goal_reward), True
     return moved, 0.0, False
 
 

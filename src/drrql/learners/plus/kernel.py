@@ -68,7 +68,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ...constants import ACTION_DELTAS, GOAL, N_ACTIONS, NONE, OK
+from ...constants import ACTION_DELTAS, GOAL, N_ACTIONS, OK
 from ...explore import EPSILON_GREEDY, SOFTMAX, integer_refcounted, schedule, select_refcounted
 from ...rules import (
     copy_vertices,
@@ -97,12 +97,12 @@ from .arrays import (
     row_headroom,
 )
 from .values import (
-    cell_xy,
     optimistic_start,
     plan,
     push_predecessors,
     refresh_row,
     slip_estimate,
+    tip_reaches_goal,
     untried_value,
 )
 
@@ -250,13 +250,8 @@ def proven_successor(a, i, row, b, lay):
     code = displaced_code(a, a.code[i, row], turn, b)
     if code < 0:
         return UNKNOWN, 0.0
-    goal = a.goal_cell[i]
-    if goal >= 0 and turn == n - 1 and b != NONE:
-        x, y = cell_xy(a.tip[i, row], lay)
-        x += ACTION_DELTAS[b, 0]
-        y += ACTION_DELTAS[b, 1]
-        if (x + lay.half_width) * (2 * lay.half_height + 1) + y + lay.half_height == goal:
-            return TERMINAL, lay.goal_reward
+    if tip_reaches_goal(a, i, np.int64(a.tip[i, row]), np.int64(turn), b, lay):
+        return TERMINAL, lay.goal_reward
     nxt_row = find_row(a.keys, a.rowmap, i, code * n + (turn + 1) % n)
     return (nxt_row, 0.0) if nxt_row >= 0 else (NO_ROW_NODE, 0.0)
 

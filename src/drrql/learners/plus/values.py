@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ...constants import ACTION_DELTAS, N_ACTIONS
+from ...constants import ACTION_DELTAS, N_ACTIONS, NONE
 from ...explore import integer_refcounted
 from .arrays import PLAN_DYNA, PLAN_PRIORITIZED, TERMINAL, UNKNOWN, heap_pop, heap_push
 
@@ -26,6 +26,22 @@ def slip_estimate(a, i) -> float:
 def cell_xy(cell, lay):
     height = 2 * lay.half_height + 1
     return cell // height - lay.half_width, cell % height - lay.half_height
+
+
+@njit(cache=True, inline="always")
+def cell_index(x, y, lay) -> int:
+    """The index of cell (x, y), the inverse of :func:`cell_xy`."""
+    return (x + lay.half_width) * (2 * lay.half_height + 1) + y + lay.half_height
+
+
+@njit(cache=True, inline="always")
+def tip_reaches_goal(a, i, tip, mover, b, lay) -> bool:
+    """Whether ``mover`` executing b moves the tip from cell ``tip`` onto the goal cell robot i
+    saw (only the tip robot moves the tip; ``none`` moves nothing)."""
+    if a.goal_cell[i] < 0 or mover != lay.n_robots - 1 or b == NONE:
+        return False
+    x, y = cell_xy(tip, lay)
+    return cell_index(x + ACTION_DELTAS[b, 0], y + ACTION_DELTAS[b, 1], lay) == a.goal_cell[i]
 
 
 @njit(cache=True, inline="always")
@@ -47,7 +63,7 @@ def aimed_cell(a, i, row, b, lay) -> int:
     y += ACTION_DELTAS[d, 1]
     if abs(x) > lay.half_width or abs(y) > lay.half_height:
         return -2
-    return (x + lay.half_width) * (2 * lay.half_height + 1) + y + lay.half_height
+    return cell_index(x, y, lay)
 
 
 @njit(cache=True, inline="always")
