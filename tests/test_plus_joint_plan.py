@@ -10,7 +10,7 @@ import pytest
 
 from drrql import HoseTask
 from drrql.config import LearnerConfig
-from drrql.constants import DOWN, LEFT, N_ACTIONS, NONE, RIGHT, UP
+from drrql.constants import DOWN, GOAL, LEFT, N_ACTIONS, NONE, RIGHT, UP
 from drrql.learners.plus import PlusLearner
 from drrql.learners.plus import kernel as plus_kernel
 from drrql.learners.plus.arrays import ALL_ACTIONS, TERMINAL, UNKNOWN
@@ -209,6 +209,13 @@ def test_planner_values_are_the_value_iteration_of_its_model():
         action = planned_action(a, plan, i, code, prefix, ALL_ACTIONS, p, p_slip, lay)
         best = int(np.argmax(plan.scores))
         assert action == best // N_ACTIONS**i % N_ACTIONS
+        if i > 0:  # told robot 0's command c0, it picks the best command c0 + 5 k
+            for c0 in range(N_ACTIONS):
+                prefix[0] = c0
+                told = planned_action(
+                    a, plan, i, code, prefix, ALL_ACTIONS, p._replace(joint_trials=0), p_slip, lay
+                )
+                assert told == int(np.argmax(plan.scores[c0::N_ACTIONS]))
         expanded = {int(plan.code[i, k]): k for k in range(int(plan.size[i])) if plan.place[i, k] >= 0}  # fmt: skip
         assert len(expanded) > 5
         want = _reference_values(agent, i, set(expanded), sweeps=300)
@@ -269,7 +276,29 @@ def test_planned_evaluations_repeat_from_a_fresh_planner():
         rng = np.random.default_rng(4)
         runs.append([agent.evaluate("composed", 40, rng) for _ in range(5)])
     assert runs[0] == runs[1]
-    assert int(agent.joint_plan().places_used.sum()) > 0  # it did plan
+    planned = agent.joint_plan()
+    assert int(planned.places_used.sum()) > 0  # it did plan
+    agent.train(200, 205, np.random.default_rng(8))  # training changes the model: a new planner
+    fresh = agent.joint_plan()
+    assert fresh is not planned
+    assert int(fresh.size.sum()) == 0 and int(fresh.places_used.sum()) == 0
+    assert fresh.rng.tolist() == joint_plan(task.n_robots, 0).rng.tolist()
+
+
+def test_without_vetoes_the_planner_is_off():
+    """The planner's proofs of safety are the veto modules': without vetoes the composed
+    policy is Eq. 15's under slip too (with them, its trials would count every move as a
+    violation, and the robots would wait until a slip broke the hose)."""
+    task = HoseTask(half_width=3, start=[(1, 1), (2, 2)], goal=(-1, 2), max_segment=2.0, max_cycles=40, slip=0.1)  # fmt: skip
+    runs = []
+    for trials in (0, 30):
+        agent = plus(task, vetoes=False, joint_trials=trials)
+        agent.train(0, 300, np.random.default_rng(7))
+        rng = np.random.default_rng(1)
+        runs.append([agent.evaluate("composed", 40, rng) for _ in range(10)])
+        assert int(agent.joint_plan().places_used.sum()) == 0
+    assert runs[0] == runs[1]
+    assert sum(outcome == GOAL for _, outcome, _ in runs[1]) >= 5
 
 
 def test_the_planner_stops_where_the_joint_commands_explode():

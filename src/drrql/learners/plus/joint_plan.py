@@ -105,12 +105,13 @@ JointPlan.build = _new_joint_plan
 
 
 def joint_plan(n_robots: int, expansion_bytes: int) -> JointPlan:
-    """An empty planner for each of ``n_robots`` robots with ``expansion_bytes`` of store each
-    (at least one node's; the store is only reserved, its pages committed as nodes are
-    expanded)."""
+    """An empty planner for each of ``n_robots`` robots with ``expansion_bytes`` of chain store
+    each (at least one node's; reserved, its pages committed as nodes are expanded). The node
+    hash is written in full: room for NODES_PER_EXPANSION new nodes per expansion, or 5^N where
+    that is fewer (an expansion reaches at most 5^N nodes; 25 MiB per robot at N = 4)."""
     width = N_ACTIONS**n_robots
     places = max(1, expansion_bytes // (8 * width))
-    nodes = places * NODES_PER_EXPANSION + width
+    nodes = places * min(NODES_PER_EXPANSION, width) + width
     slots = 1 << int(np.ceil(np.log2(2 * nodes)))
     return JointPlan.of(
         keys=np.full((n_robots, slots), EMPTY, dtype=np.int64),
@@ -340,7 +341,9 @@ def planned_action(a, plan, i, code, prefix, allowed, p, p_slip, lay) -> int:
     """Robot i's command at the joint step's state ``code``, after ``p.joint_trials`` trials
     from it: its digit of the command of highest Q_J among those that start with its
     predecessors' commands (``prefix[:i]``) and give it an ``allowed`` action (ties to the
-    lowest joint index); −1 when the state cannot be expanded."""
+    lowest joint index); −1 when the state cannot be expanded (or is new to a full hash)."""
+    if plan.size[i] == plan.value.shape[1] and find_row(plan.keys, plan.rowmap, i, code) < 0:
+        return -1
     root = node_of(a, plan, i, code, p, p_slip, lay)
     for _ in range(p.joint_trials):
         trial(a, plan, i, root, p, p_slip, lay)
