@@ -12,7 +12,7 @@ from test_drrql import TINY2, value_iteration
 
 from drrql import HoseTask
 from drrql.config import LearnerConfig, RunConfig
-from drrql.constants import DOWN, LEFT, NONE, RIGHT, UP
+from drrql.constants import DOWN, LEFT, N_ACTIONS, NONE, RIGHT, UP
 from drrql.errors import ConfigError, MemoryBudgetError, TrainingStoppedError
 from drrql.learners.plus import PlusLearner
 from drrql.learners.plus import arrays as plus_arrays
@@ -462,3 +462,24 @@ def test_tables_past_the_memory_budget_stop_by_name():
     assert agent.nbytes() <= 0.01 * 2**30
     roomy = PlusLearner(config.task, dataclasses.replace(config.learner, memory_budget_gb=1.0))
     roomy.train(0, 200, np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("veto_executed", [True, False])
+def test_under_slip_every_proven_move_breaks_nothing(veto_executed: bool) -> None:
+    """Under slip a proof rests on counts charged to the executed action (a command that slipped
+    to a harmless action says nothing of the command): with failures blamed on the command too,
+    the robot's second copy of its own counts does. Every move proven safe at any row breaks
+    nothing, and every model entry is what the rules give."""
+    task = HoseTask(half_width=3, start=[(1, 1), (2, 2)], goal=(-1, 2), max_segment=2.0, max_cycles=40, slip=0.3)  # fmt: skip
+    agent = _trained(task, veto_executed=veto_executed)
+    a = agent.arrays()
+    checked = 0
+    for i in range(task.n_robots):
+        for row in range(int(a.size[i])):
+            pos, turn = task.decode(int(a.code[i, row])), int(a.turn[i, row])
+            for b in range(N_ACTIONS - 1):
+                if a.proven[i, row] >> b & 1:
+                    assert not task.local_move(pos, turn, b).violations, (i, row, b)
+                    checked += 1
+    assert checked > 100
+    _known_entries_agree_with_the_rules(agent, task)

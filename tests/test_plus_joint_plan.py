@@ -242,7 +242,7 @@ def test_model_step_follows_the_entries_seen():
             if nxt == UNKNOWN:
                 continue
             code, turn = int(a.code[0, row]), int(a.turn[0, row])
-            got = model_step(a, 0, code, turn, b, lay, verts, scratch)
+            got = model_step(a, 0, code, turn, b, agent.params, lay, verts, scratch)
             if nxt == TERMINAL:
                 assert (got[0], got[2]) == (-1, True) and got[1] == pytest.approx(a.rew[0, row, b])
             else:

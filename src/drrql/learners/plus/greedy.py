@@ -28,7 +28,7 @@ from ..round_robin.compose import add_entry
 from ..round_robin.kernel import UTS_CODE
 from .arrays import ALL_ACTIONS, TERMINAL, UNKNOWN
 from .joint_plan import planned_action
-from .kernel import displaced_code, proven_moves
+from .kernel import displaced_code, proof_counts, proven_moves
 from .values import cell_index, node_values, slip_estimate, task_value, tip_reaches_goal
 
 
@@ -90,7 +90,8 @@ def unseen_node_values(a, i, verts, code, p, lay, disc_index, scratch, values) -
     values[:] = 0.0
     if not p.greedy_unseen:
         return allowed
-    proven = proven_moves(a.veto_fails, a.veto_tries, a.veto_base, i, verts, flags, lay, disc_index)
+    proof_fails, proof_tries = proof_counts(a, i, i, p)
+    proven = proven_moves(proof_fails, proof_tries, a.veto_base, i, verts, flags, lay, disc_index)
     p_slip = slip_estimate(a, i)
     tip = cell_index(verts[n, 0], verts[n, 1], lay)
     for b in range(N_ACTIONS):

@@ -45,7 +45,7 @@ from ...rules import decode_state_into, valid_obstacle_flags
 from ...tables import EMPTY, find_or_insert, find_row
 from ...vetoes import COLLISION_MODULE
 from .arrays import TERMINAL, UNKNOWN
-from .kernel import displaced_code, proven_moves
+from .kernel import displaced_code, proof_counts, proven_moves
 from .values import cell_index, node_values, tip_reaches_goal
 
 #: The most joint steps of one trial (the paper's task needs 11 without slips).
@@ -150,16 +150,8 @@ def _uniform(plan, i) -> float:
     return ((x * np.uint64(0x2545F4914F6CDD1D)) >> np.uint64(11)) * (1.0 / 2.0**53)
 
 
-@njit(cache=True, inline="always")
-def _mover_vetoes(a, i, mover):
-    """Robot i's view of the mover's veto counts: its own, or its model of the teammate's."""
-    if mover == i:
-        return a.veto_fails, a.veto_tries
-    return a.team_fails[i], a.team_tries[i]
-
-
 @njit(cache=True)
-def model_step(a, i, code, mover, b, lay, verts, scratch):
+def model_step(a, i, code, mover, b, p, lay, verts, scratch):
     """(next state code, reward, ends): robot i's model of ``mover`` executing b in ``code`` —
     the entry robot i saw; else, when the mover's modules prove b safe, its displacement (R_goal
     onto the goal cell robot i saw); else a violation."""
@@ -175,7 +167,7 @@ def model_step(a, i, code, mover, b, lay, verts, scratch):
         tip = np.int64(a.tip[i, row])
     else:
         decode_state_into(code, lay, a.disc, verts)
-        fails, tries = _mover_vetoes(a, i, mover)
+        fails, tries = proof_counts(a, i, mover, p)
         flags = valid_obstacle_flags(verts, mover, lay, scratch)
         proven = proven_moves(fails, tries, a.veto_base, mover, verts, flags, lay, a.disc_index)
         tip = cell_index(verts[n, 0], verts[n, 1], lay)
@@ -222,10 +214,10 @@ def node_of(a, plan, i, code, p, p_slip, lay) -> int:
 
 
 @njit(cache=True)
-def _collision_proven(a, plan, i, lay):
+def _collision_proven(a, plan, i, p, lay):
     """Each mover's actions that its collision module proves safe in ``plan.start``."""
     for k in range(lay.n_robots):
-        fails, tries = _mover_vetoes(a, i, k)
+        fails, tries = proof_counts(a, i, k, p)
         key = a.veto_base[COLLISION_MODULE] + valid_obstacle_flags(plan.start, k, lay, plan.scratch)
         proven = 1 << NONE
         for b in range(N_ACTIONS - 1):
@@ -247,7 +239,7 @@ def expand(a, plan, i, node, p, p_slip, lay) -> bool:
     plan.places_used[i] = place + 1
     plan.place[i, node] = place
     decode_state_into(plan.code[i, node], lay, a.disc, plan.start)
-    _collision_proven(a, plan, i, lay)
+    _collision_proven(a, plan, i, p, lay)
     codes, digits = plan.chain_code, plan.chain_digit
     codes[0], digits[0] = plan.code[i, node], 0
     # base: the joint index of the digits before ``level``; int64, not literals: numba would
@@ -265,7 +257,7 @@ def expand(a, plan, i, node, p, p_slip, lay) -> bool:
         index = base + b * scale
         if plan.start_proven[level] >> b & 1:
             nxt, reward, ends = model_step(
-                a, i, codes[level], level, b, lay, plan.verts, plan.scratch
+                a, i, codes[level], level, b, p, lay, plan.verts, plan.scratch
             )
         else:
             nxt, reward, ends = np.int64(-1), np.float64(lay.violation_reward), True

@@ -155,9 +155,23 @@ def set_safe(a, i, row, verts, p, lay, disc_index):
             fails, tries, a.veto_base, turn, verts, np.int64(a.flags[i, row]), lay, disc_index,
             p.veto_threshold, p.veto_z, a.veto_noisy[i],
         )  # fmt: skip
+    proof_fails, proof_tries = proof_counts(a, i, turn, p)
     a.proven[i, row] = proven_moves(
-        fails, tries, a.veto_base, turn, verts, np.int64(a.flags[i, row]), lay, disc_index
-    )
+        proof_fails, proof_tries, a.veto_base, turn, verts, np.int64(a.flags[i, row]), lay,
+        disc_index,
+    )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def proof_counts(a, i, mover, p):
+    """The veto counts that robot i's proofs of the mover's safety read: counts charged to the
+    executed action, the only ones that prove anything under slip — its own vetoes' when they
+    blame the executed action (``veto_executed``), else the copy it keeps for the proofs in
+    its model of the teammates' counts (its own slot, ``team_*[i, i]``); for a teammate, that
+    model."""
+    if mover == i and p.veto_executed:
+        return a.veto_fails, a.veto_tries
+    return a.team_fails[i], a.team_tries[i]
 
 
 @njit(cache=True, inline="always")
@@ -490,6 +504,11 @@ def learn_move(a, i, mover, row, commanded, verts, new, bits, p, lay, disc_index
                 a.veto_fails, a.veto_tries, a.veto_base, i, verts, a.flags[i, row], lay,
                 disc_index, blamed, bits,
             )  # fmt: skip
+            if not p.veto_executed:  # the proofs' copy, charged to the executed action
+                record(
+                    a.team_fails[i], a.team_tries[i], a.veto_base, i, verts, a.flags[i, row],
+                    lay, disc_index, executed, bits,
+                )  # fmt: skip
     elif p.vetoes:
         record(
             a.team_fails[i], a.team_tries[i], a.veto_base, mover, verts, a.flags[i, row], lay,

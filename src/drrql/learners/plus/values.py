@@ -41,7 +41,10 @@ def tip_reaches_goal(a, i, tip, mover, b, lay) -> bool:
     if a.goal_cell[i] < 0 or mover != lay.n_robots - 1 or b == NONE:
         return False
     x, y = cell_xy(tip, lay)
-    return cell_index(x + ACTION_DELTAS[b, 0], y + ACTION_DELTAS[b, 1], lay) == a.goal_cell[i]
+    x, y = x + ACTION_DELTAS[b, 0], y + ACTION_DELTAS[b, 1]
+    if abs(x) > lay.half_width or abs(y) > lay.half_height:
+        return False  # off the grid (a cell index would alias another column's cell)
+    return cell_index(x, y, lay) == a.goal_cell[i]
 
 
 @njit(cache=True, inline="always")
@@ -100,7 +103,8 @@ def task_value(a, i, row, b, lay) -> float:
     """Q^e of executing b at robot i's row as the greedy policy sees it: the backed-up value of
     an entry seen; of one never seen, 0 when the mover's veto modules prove the move safe (it
     breaks nothing and leads to a node of unknown value), else the violation reward (it may
-    fail) — one rule for the move chosen and for the move a slip executes."""
+    fail). The slip terms of :func:`node_values` use it as it is; its choice term counts an
+    untried safe move at 0 either way."""
     if a.nxt[i, row, b] != UNKNOWN:
         return a.q[i, row, b]
     return 0.0 if a.proven[i, row] >> b & 1 else lay.violation_reward
@@ -205,8 +209,8 @@ def plan(a, i, p, rng, lay):
 def optimistic_start(a, i, p, lay):
     """When robot i first sees the goal, every known entry's Q^x becomes its admissible bound —
     r, plus R_goal · γ_p^h of the node it leads to (h as for an untried move from there) — and
-    the rows whose entries reach the goal are queued: the sweeps then lower the bounds to what
-    the model allows, where it matters first (optimistic initial values)."""
+    the predecessors of the rows whose entries reach the goal are queued: the sweeps then lower
+    the bounds to what the model allows, where it matters first (optimistic initial values)."""
     n = lay.n_robots
     goal = a.goal_cell[i]
     for row in range(a.size[i]):
