@@ -317,8 +317,10 @@ def test_killed_robot_is_restarted_and_the_run_ends_as_uninterrupted(
     config = small("drrql-msav", slip=0.1)
     want = inline_files(config, 6, tmp_path / "inline")
     hook, when = killer("R3", at_job=4, sig=signal.SIGKILL)
+    # a SIGKILL is seen by the exit code at once; a long heartbeat timeout keeps a loaded
+    # machine's stalls from passing for a second loss
     result, extra = train_distributed(
-        config, 6, agents=backend, restart=True, timeout=1.0, on_job=hook
+        config, 6, agents=backend, restart=True, timeout=10.0, on_job=hook
     )
     assert when.get("t")
     assert team_files(result, extra, tmp_path / "team") == want
@@ -330,6 +332,32 @@ def test_killed_robot_is_restarted_and_the_run_ends_as_uninterrupted(
     assert ["R3", 1] in rounds[1]["members"] and ["R3", 0] in rounds[0]["members"]
 
 
+def test_a_robot_lost_just_after_a_commit_does_not_train_the_batch_twice(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A training batch is committed (every member's state saved as the next version) and its
+    messages counted before; a loss found after the commit rolls back to the state after the
+    batch, so nothing may follow the commit that could find one (it did, and the batch was
+    trained again from its own end)."""
+    config = small("drrql-msav")
+    want = inline_files(config, 3, tmp_path / "inline")
+    commit = Team._snapshot
+    killed: list[int] = []
+
+    def commit_then_kill(team: Team) -> None:
+        commit(team)
+        if not killed:
+            killed.append(team.pids["R2"])
+            os.kill(team.pids["R2"], signal.SIGKILL)
+            time.sleep(0.3)  # dead before the team's next message
+
+    monkeypatch.setattr(Team, "_snapshot", commit_then_kill)
+    result, extra = train_distributed(config, 3, restart=True, timeout=10.0)
+    assert killed
+    assert team_files(result, extra, tmp_path / "team") == want
+    assert [r["robot"] for r in extra["messages"]["faults"]["restarts"]] == ["R2"]
+
+
 @pytest.mark.slow
 def test_killed_plus_robot_is_restarted_and_the_run_ends_as_uninterrupted(tmp_path: Path) -> None:
     """drrql-plus's restart: the replacement loads its own checkpoint (its model, sweeps' queue
@@ -337,7 +365,7 @@ def test_killed_plus_robot_is_restarted_and_the_run_ends_as_uninterrupted(tmp_pa
     config = plus_config()
     want = inline_files(config, 3, tmp_path / "inline")
     hook, when = killer("R2", at_job=3, sig=signal.SIGKILL)
-    result, extra = train_distributed(config, 3, restart=True, timeout=1.0, on_job=hook)
+    result, extra = train_distributed(config, 3, restart=True, timeout=10.0, on_job=hook)
     assert when.get("t")
     assert team_files(result, extra, tmp_path / "team") == want
     assert [r["robot"] for r in extra["messages"]["faults"]["restarts"]] == ["R2"]

@@ -333,9 +333,14 @@ class Team:
             try:
                 self._poll()
             except _MemberLostError as failure:
-                if startup:
+                if startup and failure.name in targets:
                     raise DistributedError(
                         f"{failure.name} did not start ({failure.reason})"
+                    ) from None
+                if startup:
+                    raise DistributedError(
+                        f"{failure.name} was lost ({failure.reason}) while "
+                        f"{', '.join(targets)} started"
                     ) from None
                 raise
             if time.monotonic() > deadline:
@@ -367,18 +372,22 @@ class Team:
                 self._wait_replies(self.robot_names, "done", job)
                 while job not in self.batons:
                     self._poll()
+                now = self._gather_counts()
                 if op == "train" and self.restart:
-                    self._snapshot()
-                self._record(op, args, result, start)
-                return self.batons.pop(job), result
+                    self._snapshot()  # committed: no message may follow, or a loss would
+                    # roll back to the state after this batch and train it again
             except _MemberLostError as failure:
                 self._recover(failure)
+                continue
+            self._record(op, args, result, start, now)
+            return self.batons.pop(job), result
 
-    def _record(self, op: str, args: dict[str, Any], result: Any, start: Counts) -> None:
-        """Add a committed job's messages to its kind's statistics."""
+    def _record(
+        self, op: str, args: dict[str, Any], result: Any, start: Counts, now: Counts
+    ) -> None:
+        """Add a committed job's messages (``now`` less ``start``) to its kind's statistics."""
         from ..learners.base import LOCAL_MOVES
 
-        now = self._gather_counts()
         if op == "train":
             key, units = "training", int(result[LOCAL_MOVES]) - self._moves
             self._moves = int(result[LOCAL_MOVES])
