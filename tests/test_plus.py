@@ -483,3 +483,21 @@ def test_under_slip_every_proven_move_breaks_nothing(veto_executed: bool) -> Non
                     checked += 1
     assert checked > 100
     _known_entries_agree_with_the_rules(agent, task)
+
+
+def test_a_tip_leaving_the_grid_does_not_reach_the_goal():
+    """Cell indices run column by column, so the cell past a column's top edge has the index of
+    the next column's bottom cell; a goal there is not reached by leaving the grid."""
+    task = HoseTask(half_width=3, half_height=2, start=[(1, 1), (2, 2)], goal=(-1, 1), max_segment=2.0)  # fmt: skip
+    agent = plus(task)
+    a, lay = agent.arrays(), task.layout
+    tip_robot = task.n_robots - 1
+    top = plus_values.cell_index(0, lay.half_height, lay)
+    aliased = plus_values.cell_index(1, -lay.half_height, lay)
+    assert aliased == top + 1  # the index one past the top edge
+    a.goal_cell[tip_robot] = aliased
+    assert not plus_values.tip_reaches_goal(a, tip_robot, top, tip_robot, UP, lay)
+    a.goal_cell[tip_robot] = top  # one move up from the cell below it
+    below = plus_values.cell_index(0, lay.half_height - 1, lay)
+    assert plus_values.tip_reaches_goal(a, tip_robot, below, tip_robot, UP, lay)
+    assert not plus_values.tip_reaches_goal(a, tip_robot - 1, below, tip_robot, UP, lay)
