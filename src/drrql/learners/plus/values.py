@@ -35,16 +35,23 @@ def cell_index(x, y, lay) -> int:
 
 
 @njit(cache=True, inline="always")
+def moved_cell(cell, b, lay) -> int:
+    """The cell one action b from ``cell``; −1 off the grid (there an index would alias a cell
+    of the next or previous column)."""
+    x, y = cell_xy(cell, lay)
+    x, y = x + ACTION_DELTAS[b, 0], y + ACTION_DELTAS[b, 1]
+    if abs(x) > lay.half_width or abs(y) > lay.half_height:
+        return -1
+    return cell_index(x, y, lay)
+
+
+@njit(cache=True, inline="always")
 def tip_reaches_goal(a, i, tip, mover, b, lay) -> bool:
     """Whether ``mover`` executing b moves the tip from cell ``tip`` onto the goal cell robot i
     saw (only the tip robot moves the tip; ``none`` moves nothing)."""
     if a.goal_cell[i] < 0 or mover != lay.n_robots - 1 or b == NONE:
         return False
-    x, y = cell_xy(tip, lay)
-    x, y = x + ACTION_DELTAS[b, 0], y + ACTION_DELTAS[b, 1]
-    if abs(x) > lay.half_width or abs(y) > lay.half_height:
-        return False  # off the grid (a cell index would alias another column's cell)
-    return cell_index(x, y, lay) == a.goal_cell[i]
+    return moved_cell(tip, b, lay) == a.goal_cell[i]
 
 
 @njit(cache=True, inline="always")
@@ -61,12 +68,8 @@ def aimed_cell(a, i, row, b, lay) -> int:
             most, d = a.own_exec[i, b, c], c
     if d < 0:
         return -1
-    x, y = cell_xy(cell, lay)
-    x += ACTION_DELTAS[d, 0]
-    y += ACTION_DELTAS[d, 1]
-    if abs(x) > lay.half_width or abs(y) > lay.half_height:
-        return -2
-    return cell_index(x, y, lay)
+    moved = moved_cell(cell, d, lay)
+    return -2 if moved < 0 else moved
 
 
 @njit(cache=True, inline="always")
