@@ -22,6 +22,8 @@ factors are tabular in the full state code (Guestrin et al. use linear value fun
 features; the paper's baselines use the offsets only); every factor moves by αδ, so Q(s, a) moves
 by |E|·α·δ; greedy ties inside VE are broken in the backward pass variable by variable (lowest
 action, or uniformly among the tied values of that variable with ``tie_break = "random"``), which
+yields *a* maximizer, not necessarily the lowest joint index. The authors' code used a depth-first
+pass instead of VE (docs/spec.md §2.8); this is VE as the paper describes it.
 """
 
 from __future__ import annotations

@@ -10,7 +10,8 @@ Q_i(s, a_i), initialized to 0, and a policy table π_i(s) (−1 = not yet set):
 
 (their policy rule; the max increases only when the new Q_i(s, a_i) exceeds the old maximum, and
 then a_i is the argmax). Each robot explores on its own: Soft-Max over Q_i(s, ·), or ε-greedy whose
-greedy part is π_i(s) (the lowest argmax of Q_i when π_i(s) is unset, ``tie_break`` otherwise).
+greedy part is π_i(s) (while π_i(s) is unset, the argmax of Q_i(s, ·) with ties broken by
+``tie_break``).
 The greedy joint policy is (π_1(s), …, π_N(s)), an unset π_i(s) (equivalently Q_i(s, ·) all 0, see
 below) read as the lowest-index argmax of Q_i(s, ·), i.e. ``up``. The update rule itself is
 :func:`dql_update`, which the tests also drive on the climbing game.
@@ -33,8 +34,6 @@ explores nowhere near every (s, a) of 49^N · 5 pairs; until a training episode 
 every Q_i stays exactly 0 (failures teach D-QL nothing), so on the paper's task it may never leave
 the arbitrary initial policy; (3) the guarantee is asymptotic — no rate.
 
-pass instead of VE (docs/spec.md §2.8); this is VE as the paper describes it.
-
 **Hysteretic Q-learning** — Matignon, Laurent & Le Fort-Piat (2007), "Hysteretic Q-learning: an
 algorithm for decentralized reinforcement learning in cooperative multi-agent teams", IROS 2007,
 pp. 64–69. Independent learners Q_i(s, a_i) with two rates:
@@ -45,6 +44,7 @@ pp. 64–69. Independent learners Q_i(s, a_i) with two rates:
 β is ``cfg.hysteretic_beta`` when the LearnerConfig has that field, else α/10 [ours]; β = α is plain
 independent Q-learning (Claus & Boutilier 1998). Each robot explores on its own (Soft-Max /
 ε-greedy over Q_i); the greedy joint policy is each robot's lowest argmax. The rule is
+:func:`hysteretic_update`. Deviations: none beyond the shared conventions.
 """
 
 from __future__ import annotations

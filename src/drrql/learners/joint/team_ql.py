@@ -7,6 +7,7 @@ Cognitive Systems Research 2(1):55–66 (team games). One table over states × 5
     Q(s, a) ← Q(s, a) + α [r + γ^N max_a' Q(s', a') − Q(s, a)]          (r alone at a terminal step)
 
 Soft-Max over the 5^N joint values (stable: exp((Q − max Q)/τ)) or ε-greedy (a uniform joint action
+= each robot uniform). Deviations: none beyond the shared conventions.
 """
 
 from __future__ import annotations
