@@ -770,9 +770,10 @@ def test_rgb_array_rendering() -> None:
 def test_rgb_array_after_a_robot_left_the_grid() -> None:
     e = env(half_width=1, start=[(1, 0)], goal=(-1, 0), render_mode="rgb_array")
     e.reset()
-    e.step(1)  # out of bounds: the view widens to show the robot
+    start = e.render()
+    e.step(1)  # out of bounds: the robot is drawn off the grid, in a frame of the same size
     frame = e.render()
-    assert frame.dtype == np.uint8 and frame.shape[2] == 3
+    assert frame.dtype == np.uint8 and frame.shape == start.shape
     for _ in e.agent_iter():
         e.step(None)
     assert e.render().shape == frame.shape  # still drawable after the episode

@@ -7,6 +7,7 @@ import pytest
 from pettingzoo.test import api_test, parallel_api_test
 
 from drrql.envs import geds_hose_continuous_v0 as cont
+from drrql.errors import ConfigError
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 #: Two robots along +x: the tip 4 cells from the source, the goal two cells above it.
@@ -80,3 +81,27 @@ def test_round_robin_turns_and_bad_actions():
         e.step(np.array([np.nan, 0.0]))
     with pytest.raises(ValueError, match="reward"):
         cont.env(reward="dense")
+    for bad in ("ab", [True, False], [0.5, "x"]):
+        with pytest.raises(ValueError, match="action: .* pair of numbers"):
+            e.step(bad)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("max_step", True), ("max_step", 0.0), ("goal_radius", np.inf), ("robot_diameter", "1")],
+)
+def test_a_bad_size_is_a_named_error(field, value):
+    with pytest.raises(ConfigError, match=f"^{field}: .*finite number > 0"):
+        cont.env(**{field: value})
+
+
+def test_numpy_numbers_are_sizes():
+    e = cont.parallel_env(max_step=np.float32(0.5), goal_radius=np.int64(1))
+    assert (e.max_step, e.goal_radius) == (0.5, 1.0)
+
+
+def test_a_start_that_is_already_over_is_refused():
+    with pytest.raises(ConfigError, match="^robot_diameter: .*collide at the start"):
+        cont.env(robot_diameter=2.0)
+    with pytest.raises(ConfigError, match="^goal_radius: .*the tip starts"):
+        cont.env(goal_radius=10.0)

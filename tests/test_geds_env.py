@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from drrql.constants import DOWN, HOSE_CROSSING_BIT, NONE, OK, OUTCOME_NAMES, RIGHT, UP
+from drrql.errors import ConfigError
 from drrql.geds.env import GedsHoseWorld, strain_threshold
 from drrql.geds.readout import CELL
 from drrql.task import HoseTask
@@ -220,6 +221,32 @@ def test_hinged_world_layout_and_start():
         GedsHoseWorld(HoseTask(), attachment="glued")
     with pytest.raises(ValueError, match="flags"):
         GedsHoseWorld(HoseTask(), flags="cells")
+
+
+@pytest.mark.parametrize(
+    ("attachment", "n_control"),
+    [
+        ("hinged", "x"),
+        ("hinged", True),
+        ("hinged", 0),
+        ("smooth", 3),
+        ("smooth", 0),
+        ("smooth", 4.0),
+    ],
+)
+def test_a_bad_n_control_is_a_named_error(attachment, n_control):
+    """An integer ≥ 1 (hinged) or ≥ degree + 1 = 4 (smooth, one span); not a bool or a float."""
+    with pytest.raises(ConfigError, match="n_control"):
+        GedsHoseWorld(HoseTask(), attachment=attachment, n_control=n_control)
+
+
+def test_an_unknown_argument_names_the_environments_own_arguments():
+    from drrql.envs import geds_hose_continuous_v0, geds_hose_v0
+
+    with pytest.raises(ConfigError, match="unknown argument.*n_control, render_mode, observati"):
+        geds_hose_v0.env(reward="shaped")
+    with pytest.raises(ConfigError, match="^observation: unknown argument.*max_step"):
+        geds_hose_continuous_v0.env(observation="box")
 
 
 def test_slack_piece_settles_on_the_pinned_elastica():

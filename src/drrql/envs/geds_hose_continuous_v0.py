@@ -65,6 +65,7 @@ Version history
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Mapping
 from typing import Any
 
@@ -76,7 +77,15 @@ from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils import AgentSelector
 
 from .. import rules
-from ..constants import GOAL, OK, OUTCOME_NAMES, VIOLATION_NAMES, violation_names
+from ..constants import (
+    COLLISION_BIT,
+    GOAL,
+    OK,
+    OUTCOME_NAMES,
+    VIOLATION_NAMES,
+    violation_names,
+)
+from ..errors import ConfigError
 from ..geds import step
 from ..geds.env import GedsHoseWorld
 from ..task import HoseTask
@@ -109,17 +118,18 @@ class _ContinuousShell:
         render_mode: str | None,
     ) -> None:
         if reward not in REWARDS:
-            raise ValueError(f"reward: {reward!r} is not allowed; choose sparse or shaped")
+            raise ConfigError("reward", f"{reward!r} is not allowed; choose sparse or shaped")
         for name, value in (
             ("max_step", max_step),
             ("robot_diameter", robot_diameter),
             ("goal_radius", goal_radius),
         ):
-            if not (isinstance(value, int | float) and np.isfinite(value) and value > 0):
-                raise ValueError(f"{name}: {value!r} is not allowed; must be a number > 0")
+            real = isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
+            if not (real and np.isfinite(value) and value > 0):
+                raise ConfigError(name, f"{value!r} is not allowed; must be a finite number > 0")
         if render_mode not in (None, *METADATA["render_modes"]):
-            raise ValueError(f"render_mode: {render_mode!r} is not allowed; choose rgb_array")
-        self.task = _make_task(task, fields)
+            raise ConfigError("render_mode", f"{render_mode!r} is not allowed; choose rgb_array")
+        self.task = _make_task(task, fields, type(self))
         self.reward_mode, self.render_mode = reward, render_mode
         self.max_step, self.robot_diameter = float(max_step), float(robot_diameter)
         self.goal_radius = float(goal_radius)
@@ -149,6 +159,19 @@ class _ContinuousShell:
         self._pos = self._start.copy()
         self._goal = np.array(self.task.goal, dtype=np.float64)
         self._d0 = float(np.hypot(*(self._start[-1] - self._goal)))
+        at_rest = step.continuous_bits(
+            self._lay, self.world.arrays, self._start, self._start, self.robot_diameter
+        )
+        if at_rest & COLLISION_BIT:
+            raise ConfigError(
+                "robot_diameter",
+                f"{robot_diameter!r} is not allowed: robots of that size collide at the start",
+            )
+        if self._d0 <= self.goal_radius:
+            raise ConfigError(
+                "goal_radius",
+                f"{goal_radius!r} is not allowed: the tip starts {self._d0:.3g} cells from the goal",
+            )
         self._steps = 0
         self._caption = "start"
         self.np_random: np.random.Generator | None = None
@@ -199,10 +222,10 @@ class _ContinuousShell:
         return outcome, bits, reward
 
     def _action(self, action: Any, name: str) -> np.ndarray:
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (2,) or not np.all(np.isfinite(a)):
-            raise ValueError(f"{name}: {action!r} is not a finite (dx, dy) pair")
-        return np.clip(a, -1.0, 1.0) * self.max_step
+        a = np.asarray(action)
+        if a.shape != (2,) or a.dtype.kind not in "iuf" or not np.all(np.isfinite(a)):
+            raise ValueError(f"{name}: {action!r} is not a finite (dx, dy) pair of numbers")
+        return np.clip(a.astype(np.float64), -1.0, 1.0) * self.max_step
 
     def _observe(self, robot: int) -> np.ndarray:
         n, pos = self.task.n_robots, self._pos

@@ -149,7 +149,7 @@ vector env has no ``seed()``, so do not pass ``seed=`` to an SB3 algorithm on it
 Rendering
 ---------
 ``render_mode="rgb_array"``: ``render()`` returns the current configuration as an (H, W, 3)
-uint8 array, drawn by :func:`drrql.render.draw` on an Agg canvas (the hose, the robots, the goal;
+uint8 array of one size for the task (the grid and one cell around it), drawn by :func:`drrql.render.draw` on an Agg canvas (the hose, the robots, the goal;
 the last move's violations in red, moved robots' previous cells as ghosts).
 ``render_mode="human"``: every reset and move is shown in a matplotlib window at
 ``metadata["render_fps"]`` frames per second, and ``render()`` returns None; without a display or
@@ -185,6 +185,7 @@ Version history
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Mapping
 from typing import Any
 
@@ -224,8 +225,9 @@ PARALLEL_METADATA: dict[str, Any] = {**AEC_METADATA, "is_parallelizable": True}
 ObsType = dict[str, np.ndarray] | np.ndarray
 
 
-def _make_task(task: HoseTask | None, fields: dict[str, Any]) -> HoseTask:
-    """The task of an environment: ``task`` as given, or one built from HoseTask fields."""
+def _make_task(task: HoseTask | None, fields: dict[str, Any], env: type) -> HoseTask:
+    """The task of an environment of class ``env``: ``task`` as given, or one built from
+    HoseTask fields (an unknown one is named, with the fields and ``env``'s own arguments)."""
     if task is not None:
         if fields:
             raise ConfigError(
@@ -238,9 +240,15 @@ def _make_task(task: HoseTask | None, fields: dict[str, Any]) -> HoseTask:
     allowed = task_fields()
     unknown = sorted(set(fields) - set(allowed))
     if unknown:
+        own = [
+            name
+            for name, param in inspect.signature(env.__init__).parameters.items()
+            if name != "self" and param.kind is not inspect.Parameter.VAR_KEYWORD
+        ]
         raise ConfigError(
             unknown[0],
-            f"unknown task field; allowed: {', '.join(allowed)}, task, render_mode, observation",
+            f"unknown argument; allowed: the task fields {', '.join(allowed)}, and "
+            f"{', '.join(own)}",
         )
     return HoseTask(**fields)
 
@@ -278,7 +286,7 @@ class _HoseShell:
             raise ConfigError(
                 "observation", f"{observation!r} is not allowed; allowed: {', '.join(OBSERVATIONS)}"
             )
-        self._task = _make_task(task, fields)
+        self._task = _make_task(task, fields, type(self))
         self._lay = self._task.layout
         self.render_mode = render_mode
         self.observation_mode = observation
@@ -427,7 +435,7 @@ class _HoseShell:
 
     def _frame(self) -> np.ndarray:
         """The current configuration as an (H, W, 3) uint8 array (see "Rendering")."""
-        from ..render import draw
+        from ..render import draw, frame_limits
 
         ax = draw(
             self._task,
@@ -435,6 +443,7 @@ class _HoseShell:
             violations=violation_names(self._last_bits),
             previous=self._previous,
             title=self._caption,
+            limits=frame_limits(self._task),
         )
         return figure_rgb(ax.figure)
 

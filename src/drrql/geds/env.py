@@ -34,11 +34,13 @@ from __future__ import annotations
 
 import itertools
 import math
+import numbers
 from typing import Any
 
 import numpy as np
 
 from .. import rules
+from ..errors import ConfigError
 from ..task import HoseTask, check_action
 from . import elastica, readout, spline, step
 from .model import GedsHose, HoseParams
@@ -187,21 +189,30 @@ class GedsHoseWorld:
             ("flags", flags, tuple(FLAG_SOURCES)),
         ):
             if value not in allowed:
-                raise ValueError(f"{name}: {value!r} is not allowed; choose {' or '.join(allowed)}")
+                raise ConfigError(name, f"{value!r} is not allowed; choose {' or '.join(allowed)}")
+        p = params or DEFAULT_PARAMS
+        fewest = 1 if attachment == "hinged" else p.degree + 1  # smooth: one span at least
+        if n_control is not None and not (
+            isinstance(n_control, numbers.Integral)
+            and not isinstance(n_control, bool | np.bool_)
+            and n_control >= fewest
+        ):
+            raise ConfigError(
+                "n_control", f"{n_control!r} is not allowed; must be an integer ≥ {fewest} or None"
+            )
         self.task = task
         self.lay = task.layout
         self.attachment, self.mode, self.flag_source = attachment, mode, flags
         n = task.n_robots
-        p = params or DEFAULT_PARAMS
         if attachment == "hinged":
             per = SPANS_PER_PIECE
             if n_control is not None:
                 per = max(1, round((int(n_control) - 1) / n) - p.degree + 1)
             n_ctrl, pieces = n * (per + p.degree - 1) + 1, n
         else:
-            n_ctrl, pieces = int(n_control or 32), 1
+            n_ctrl, pieces = 32 if n_control is None else int(n_control), 1
         if not 0.0 <= slack < 1.0:
-            raise ValueError(f"slack: {slack!r} is not allowed; must be in [0, 1)")
+            raise ConfigError("slack", f"{slack!r} is not allowed; must be in [0, 1)")
         self.slack = float(slack)
         length = n * task.max_segment * (1.0 + slack) * CELL
         self.params = p.replace(length=length, n_ctrl=n_ctrl, pieces=pieces)

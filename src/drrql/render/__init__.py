@@ -33,7 +33,7 @@ Modules: :mod:`.faults` (what is at fault, by the kernel), :mod:`.draw` (one hel
 :mod:`.files` (PNG, episodes, GIF).
 """
 
-from .draw import draw
+from .draw import draw, frame_limits
 from .faults import (
     Crossings,
     as_positions,
@@ -54,6 +54,7 @@ __all__ = [
     "colliding_robots",
     "draw",
     "episode_frames",
+    "frame_limits",
     "frame_title",
     "hose_crossings",
     "off_grid_robots",

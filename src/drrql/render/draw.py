@@ -69,6 +69,13 @@ def _limits(task: HoseTask, *position_sets: np.ndarray | None) -> tuple[float, f
     return x0 - pad, x1 + pad, y0 - pad, y1 + pad
 
 
+def frame_limits(task: HoseTask) -> tuple[float, float, float, float]:
+    """Axis limits that hold every frame of an episode: the grid and one cell all round (a move
+    ends at most one cell off the grid, and ends the episode there), so frames keep one size."""
+    hw, hh = task.half_width + 1, task.half_height + 1
+    return _limits(task, np.array([[-hw, -hh], [hw, hh]]))
+
+
 def _figure(limits: tuple[float, float, float, float]):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
