@@ -99,6 +99,7 @@ def test_render_map_and_set(tmp_path, capsys):
 def test_parse_helpers():
     assert parse_value("3.0") == 3.0 and parse_value("[(1,0)]") == [(1, 0)]
     assert parse_value("None") is None and parse_value("abc") == "abc"
+    assert parse_value("true") is True and parse_value("false") is False  # as in TOML
     assert parse_actions("0,1,2,3;n,u,r,left", "joint", 4) == [[0, 1, 2, 3], [4, 0, 1, 3]]
     assert parse_actions("up;2, 4", "round_robin", 4) == [0, 2, 4]
 

@@ -207,8 +207,8 @@ def test_processes_equal_inline(tmp_path: Path, learner: str, fields: dict[str, 
 
 def plus_config(**fields: Any) -> RunConfig:
     """drrql-plus on a goal one cell off the tip's start: under slip 0.1 its robots see the goal
-    (episode 19 on seed 3), then imagine rows and plan from them, within 40 episodes."""
-    return small("drrql-plus", **{"slip": 0.1, "goal": [0, 1], "episodes": 40, **fields})
+    (episode 73 on seed 3), then imagine rows and plan from them, within 80 episodes."""
+    return small("drrql-plus", **{"slip": 0.1, "goal": [0, 1], "episodes": 80, **fields})
 
 
 def test_processes_equal_inline_plus(tmp_path: Path) -> None:

@@ -39,15 +39,18 @@ def observe(agent, positions, robot, action):
     scratch = np.empty_like(verts)
     move = task.local_move(positions, robot, action)
     for i in range(task.n_robots):
-        row = plus_kernel.node_row(a, i, verts, code, robot, lay, task.disc_index, scratch, True)
+        row = plus_kernel.node_row(
+            a, i, verts, code, robot, agent.params, lay, task.disc_index, scratch, True
+        )
         plus_kernel.see_safe(a, i, row, verts, agent.params, lay, task.disc_index)
         nxt = plus_kernel.TERMINAL
         if not move.terminal:
             new = task.vertices(move.positions)
             turn = (robot + 1) % task.n_robots
             nxt = plus_kernel.node_row(
-                a, i, new, task.encode(move.positions), turn, lay, task.disc_index, scratch, True
-            )
+                a, i, new, task.encode(move.positions), turn, agent.params, lay, task.disc_index,
+                scratch, True,
+            )  # fmt: skip
             plus_kernel.see_safe(a, i, nxt, new, agent.params, lay, task.disc_index)
         plus_kernel.observe_move(a, i, row, action, nxt, move.reward, agent.params, lay)
     return move
@@ -313,10 +316,10 @@ def _robot1_values_up(agent):
     task, a, lay = agent.task, agent.arrays(), agent.task.layout
     verts = task.vertices(task.start)
     scratch = np.empty_like(verts)
-    row = plus_kernel.node_row(a, 0, verts, task.encode(task.start), 0, lay, task.disc_index, scratch, True)  # fmt: skip
+    row = plus_kernel.node_row(a, 0, verts, task.encode(task.start), 0, agent.params, lay, task.disc_index, scratch, True)  # fmt: skip
     plus_kernel.see_safe(a, 0, row, verts, agent.params, lay, task.disc_index)
     up = task.local_move(task.start, 0, UP).positions
-    a.nxt[0, row, UP] = plus_kernel.node_row(a, 0, task.vertices(up), task.encode(up), 1, lay, task.disc_index, scratch, True)  # fmt: skip
+    a.nxt[0, row, UP] = plus_kernel.node_row(a, 0, task.vertices(up), task.encode(up), 1, agent.params, lay, task.disc_index, scratch, True)  # fmt: skip
     a.q[0, row, UP] = 0.99 * 10.0
 
 
@@ -394,7 +397,9 @@ def test_composed_under_noise_keeps_a_move_one_unlikely_slip_would_break():
 def test_imagined_rows_come_after_goal_and_slip_and_agree_with_the_rules():
     """``imagine``: once a robot has seen the goal and its own action slip, the proven moves of
     the nodes it saw create rows for the nodes they lead to (never reached by a real move), and
-    those rows' entries are the rules' too; without noise no row is imagined."""
+    those rows' entries are the rules' too; without noise no row is imagined. (With the flags
+    of every node known, ``sensed_flags = false``: an imagined row's flags are not sensed, so
+    by default it proves no move and imagining goes no deeper than one move.)"""
 
     def small(slip: float) -> HoseTask:
         return HoseTask(half_width=3, start=[(1, 1), (2, 2), (1, 3)], goal=(-2, 0), max_segment=2.0, max_cycles=40, slip=slip)  # fmt: skip
@@ -403,17 +408,20 @@ def test_imagined_rows_come_after_goal_and_slip_and_agree_with_the_rules():
         a = agent.arrays()
         return sum(int((a.real[i, : a.size[i]] == 0).sum()) for i in range(len(a.size)))
 
-    agent = _trained(small(0.1))  # imagine_depth 3, the default
+    def trained(task, **fields):
+        return _trained(task, sensed_flags=False, **fields)
+
+    agent = trained(small(0.1))  # imagine_depth 3, the default
     assert (agent.goal_cell >= 0).all() and agent.veto_noisy.all()
     _known_entries_agree_with_the_rules(agent, small(0.1))  # every depth's rows included
-    counts = [imagined_rows(_trained(small(0.1), imagine_depth=d)) for d in (1, 2)]
+    counts = [imagined_rows(trained(small(0.1), imagine_depth=d)) for d in (1, 2)]
     counts += [imagined_rows(agent)]
-    deepest = _trained(small(0.1), imagine_depth=4)
+    deepest = trained(small(0.1), imagine_depth=4)
     _known_entries_agree_with_the_rules(deepest, small(0.1))
     counts += [imagined_rows(deepest)]
     assert 0 < counts[0] < counts[1] < counts[2] < counts[3]  # each depth reaches further
-    assert imagined_rows(_trained(small(0.1), imagine=False)) == 0
-    quiet = _trained(small(0.0))
+    assert imagined_rows(trained(small(0.1), imagine=False)) == 0
+    quiet = trained(small(0.0))
     assert (quiet.goal_cell >= 0).all() and imagined_rows(quiet) == 0
 
 
@@ -481,7 +489,7 @@ def test_under_slip_every_proven_move_breaks_nothing(veto_executed: bool) -> Non
                 if a.proven[i, row] >> b & 1:
                     assert not task.local_move(pos, turn, b).violations, (i, row, b)
                     checked += 1
-    assert checked > 100
+    assert checked > 50
     _known_entries_agree_with_the_rules(agent, task)
 
 
@@ -501,3 +509,30 @@ def test_a_tip_leaving_the_grid_does_not_reach_the_goal():
     below = plus_values.cell_index(0, lay.half_height - 1, lay)
     assert plus_values.tip_reaches_goal(a, tip_robot, below, tip_robot, UP, lay)
     assert not plus_values.tip_reaches_goal(a, tip_robot - 1, below, tip_robot, UP, lay)
+
+
+@pytest.mark.parametrize("sensed_flags", [True, False])
+def test_a_robot_knows_the_obstacle_flags_it_sensed_only(sensed_flags: bool) -> None:
+    """The flags are a sensor's: robot i knows its own, in a real state it was in. A teammate's
+    node and an imagined one keep them unknown (and prove no move but ``none``); the rules'
+    flag function is read at every node only with ``sensed_flags = false``."""
+    task = HoseTask(half_width=3, start=[(1, 1), (2, 2)], goal=(-1, 2), max_segment=2.0, max_cycles=40, slip=0.3)  # fmt: skip
+    agent = _trained(task, sensed_flags=sensed_flags)
+    a = agent.arrays()
+    kinds = {"own real": 0, "unknown": 0, "imagined": 0}
+    for i in range(task.n_robots):
+        for row in range(int(a.size[i])):
+            pos, turn = task.decode(int(a.code[i, row])), int(a.turn[i, row])
+            flags = int(a.flags[i, row])
+            sensed = turn == i and bool(a.real[i, row])
+            kinds["imagined"] += not a.real[i, row]
+            if sensed or not sensed_flags:
+                truth = task.obstacle_flags(pos, turn)
+                assert flags == sum(1 << d for d in range(4) if truth[d]), (i, row)
+                kinds["own real"] += sensed
+            else:
+                assert flags == plus_arrays.UNSENSED, (i, row)
+                assert a.proven[i, row] == 1 << NONE, (i, row)
+                kinds["unknown"] += 1
+    assert kinds["own real"] > 20 and kinds["imagined"] > 20
+    assert (kinds["unknown"] > 20) == sensed_flags

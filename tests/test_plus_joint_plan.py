@@ -68,7 +68,9 @@ def test_one_robot_plan_by_hand():
     verts = task.vertices(task.start)
     scratch = np.empty_like(verts)
     code = task.encode(task.start)
-    root = plus_kernel.node_row(a, 0, verts, code, 0, lay, task.disc_index, scratch, True)
+    root = plus_kernel.node_row(
+        a, 0, verts, code, 0, agent.params, lay, task.disc_index, scratch, True
+    )
     a.nxt[0, root] = (TERMINAL, UNKNOWN, TERMINAL, UNKNOWN, UNKNOWN)
     a.rew[0, root] = a.q[0, root] = (10.0, 0.0, -1.0, 0.0, 0.0)
     a.proven[0, root] = 1 << RIGHT | 1 << NONE
@@ -194,9 +196,12 @@ def test_planner_values_are_the_value_iteration_of_its_model():
     its greedy plans and their slips reach; value iteration of its own model over those nodes
     (every other node held at its V_0; the chains written out in Python, every slip combination
     summed) is the fixed point of its backups over them, and the trials have come close to it
-    at the start, where its choice is the best command."""
+    at the start, where its choice is the best command. (With every node's flags known,
+    ``sensed_flags = false``, so that the model proves teammates' moves and the trials reach
+    far; by default a teammate's unseen moves are violations to it and they barely leave the
+    start.)"""
     task = HoseTask(half_width=3, start=[(1, 1), (2, 2)], goal=(-1, 2), max_segment=2.0, max_cycles=40, slip=0.1)  # fmt: skip
-    agent = plus(task)
+    agent = plus(task, sensed_flags=False)
     agent.train(0, 200, np.random.default_rng(7))
     a, lay = agent.arrays(), task.layout
     assert a.slips[:, 1].min() > 0 and a.goal_cell.min() >= 0  # noise and the goal were seen

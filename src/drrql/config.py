@@ -152,6 +152,12 @@ class LearnerConfig:
     greedy_unseen: bool = True
     """drrql-plus: the greedy policies, at a node the robot has no row for, value each move its
     vetoes prove safe by where its displacement leads (instead of 0 for every action)."""
+    sensed_flags: bool = True
+    """drrql-plus: a node's obstacle flags are known only where they were sensed — robot i's own
+    flags at a real state it was in. Elsewhere (a teammate's flags, an imagined or predicted
+    state) they are unknown: the collision module neither vetoes nor proves a move there. Off:
+    the flags of every node are computed from its state by the rules' flag function, an oracle
+    the learner may not have (kept for comparison; docs/spec.md §6.2)."""
     simultaneous_safe: bool = True
     """drrql-plus, composed policy: each robot's action must also pass its collision module at
     the joint step's start state, so that it is safe whether or not the robots composed before
@@ -235,7 +241,7 @@ class LearnerConfig:
             "watkins", "optimistic", "update_on_failure", "goal_bootstrap", "directed",
             "noise_proof_vetoes", "veto_executed", "optimism_after_goal", "on_policy_noise",
             "fear_slips", "imagine",
-            "infer_safe", "greedy_unseen", "simultaneous_safe",
+            "infer_safe", "greedy_unseen", "simultaneous_safe", "sensed_flags",
         ):  # fmt: skip
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(

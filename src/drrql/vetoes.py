@@ -165,10 +165,12 @@ def bounds_key(verts, robot, flags, lay, disc_index) -> int:
 
 @njit(cache=True, inline="always")
 def module_keys(verts, robot, flags, lay, disc_index, base):
-    """The global key of each module (MODULES order) for robot in ``verts``, as a tuple."""
+    """The global key of each module (MODULES order) for robot in ``verts``, as a tuple; with
+    ``flags`` < 0 (not sensed: drrql-plus's model of a state its robot was never in) the
+    collision module's key is unknown, −1."""
     return (
         base[0] + stretch_key(verts, robot, flags, lay, disc_index),
-        base[1] + collision_key(verts, robot, flags, lay, disc_index),
+        base[1] + collision_key(verts, robot, flags, lay, disc_index) if flags >= 0 else -1,
         base[2] + bounds_key(verts, robot, flags, lay, disc_index),
     )
 
@@ -205,14 +207,15 @@ def is_vetoed(f, n, threshold, z, noisy) -> bool:
 def allowed_actions(
     fails, tries, base, robot, verts, flags, lay, disc_index, threshold, z, noisy
 ) -> int:
-    """Bit mask of the actions no module of robot vetoes in state ``verts`` (``none`` always)."""
+    """Bit mask of the actions no module of robot vetoes in state ``verts`` (``none`` always); a
+    module whose key is unknown vetoes nothing."""
     keys = module_keys(verts, robot, flags, lay, disc_index, base)
     allowed = 1 << NONE
     for a in range(NONE):
         vetoed = False
         for m in range(len(keys)):
             k = keys[m]
-            if is_vetoed(fails[robot, k, a], tries[robot, k, a], threshold, z, noisy):
+            if k >= 0 and is_vetoed(fails[robot, k, a], tries[robot, k, a], threshold, z, noisy):
                 vetoed = True
                 break
         if not vetoed:
@@ -233,11 +236,14 @@ def key_allowed(fails, tries, robot, key, threshold, z, noisy) -> int:
 @njit(cache=True)
 def record(fails, tries, base, robot, verts, flags, lay, disc_index, action, bits) -> None:
     """After robot's move from ``verts``: a try of (key, action) in each module, and a failure in
-    each module fed by a violated class. ``none`` is never counted (never vetoed)."""
+    each module fed by a violated class (none under an unknown key). ``none`` is never counted
+    (never vetoed)."""
     if action == NONE:
         return
     keys = module_keys(verts, robot, flags, lay, disc_index, base)
     for m in range(len(keys)):
+        if keys[m] < 0:
+            continue
         tries[robot, keys[m], action] += 1
         if bits & MODULE_FEEDS[m]:
             fails[robot, keys[m], action] += 1

@@ -29,8 +29,10 @@ FORMATTER = argparse.RawDescriptionHelpFormatter
 
 
 def parse_value(text: str) -> Any:
-    """A ``--set`` value: a Python literal (``3.0``, ``[(1,0),(2,0)]``, ``None``, ``True``), else
-    the text itself."""
+    """A ``--set`` value: a Python literal (``3.0``, ``[(1,0),(2,0)]``, ``None``, ``True``), or
+    ``true`` / ``false`` as in TOML files (the spelling the errors give), else the text itself."""
+    if text in ("true", "false"):
+        return text == "true"
     try:
         return ast.literal_eval(text)
     except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):

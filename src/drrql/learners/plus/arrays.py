@@ -19,6 +19,7 @@ DIRECTED = 2
 PLAN_NONE, PLAN_DYNA, PLAN_PRIORITIZED = 0, 1, 2
 UNKNOWN = -1  # an entry never seen executed
 TERMINAL = -2  # an entry that ended the episode
+UNSENSED = -1  # a node's obstacle flags that no sensor gave its robot (``sensed_flags``)
 ALL_ACTIONS = (1 << N_ACTIONS) - 1
 #: Most edges one local move adds to a robot's model: the entry seen, the entries inferred at
 #: the node (see_safe) and into a new node (infer_into).
@@ -44,6 +45,7 @@ class PlusParams(NamedTuple):
     on_policy_noise: bool  # once its own action slipped: after the goal, act on Q^e
     greedy_unseen: bool  # greedy policy at a node without a row: value the proven moves
     simultaneous_safe: bool  # composed: an action must pass the collision module at the start too
+    sensed_flags: bool  # flags only where the robot sensed them (its own, in real states)
     joint_trials: int  # composed, once noise and the goal were seen: planner trials per choice
     joint_gamma: float  # the joint planner's discount per local move
     infer_safe: bool  # fill entries the robot's own vetoes prove safe (displacement model)

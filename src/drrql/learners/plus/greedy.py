@@ -71,16 +71,26 @@ def predict_executed(
 # --------------------------------------------------------------------------- greedy policies
 
 
+@njit(cache=True, inline="always")
+def own_flags(verts, i, lay, scratch) -> int:
+    """Robot i's obstacle flags in ``verts`` as its greedy choices read them: at a real state its
+    sensor's; at a state Eq. 15 predicts, the function of that state that D-RR-QL's composition
+    reads too (docs/spec.md §2.5). (In training, and of a teammate, flags are known only where
+    sensed: :func:`.kernel.known_flags`.)"""
+    return valid_obstacle_flags(verts, i, lay, scratch)
+
+
 @njit(cache=True)
 def unseen_node_values(a, i, verts, code, p, lay, disc_index, scratch, values) -> int:
     """Robot i's greedy values at its own node (``code``, turn i) that it has no row for: the
-    safe set from its vetoes and the node's obstacle flags, and for each action its modules
+    safe set from its vetoes and its obstacle flags there (:func:`own_flags`), and for each action
+    its modules
     prove safe (``infer_safe``) the value of where its displacement leads — R_goal onto the goal
     cell it saw, γ_p · V^e of a node it has a row for, else 0 — and for an action they do not
     prove safe the violation reward, as :func:`.kernel.task_value` (``greedy_unseen``; else 0
     throughout). Returns the safe set; ``values`` (5,) is filled."""
     n = lay.n_robots
-    flags = valid_obstacle_flags(verts, i, lay, scratch)
+    flags = own_flags(verts, i, lay, scratch)
     allowed = ALL_ACTIONS
     if p.vetoes:
         allowed = allowed_actions(
@@ -123,8 +133,8 @@ def greedy_plus(a, p, verts, code, i, lay, disc_index, scratch, values, rng) -> 
     allowed = ALL_ACTIONS
     if p.vetoes:
         allowed = allowed_actions(
-            a.veto_fails, a.veto_tries, a.veto_base, i, verts, np.int64(a.flags[i, row]), lay,
-            disc_index, p.veto_threshold, p.veto_z, a.veto_noisy[i],
+            a.veto_fails, a.veto_tries, a.veto_base, i, verts, own_flags(verts, i, lay, scratch),
+            lay, disc_index, p.veto_threshold, p.veto_z, a.veto_noisy[i],
         )  # fmt: skip
     for b in range(N_ACTIONS):
         values[b] = task_value(a, i, row, b, lay)
@@ -201,8 +211,9 @@ def compose_robot_plus(
             safe[j] = ALL_ACTIONS
             if p.vetoes:
                 safe[j] = allowed_actions(
-                    a.veto_fails, a.veto_tries, a.veto_base, i, verts, np.int64(a.flags[i, row]),
-                    lay, disc_index, p.veto_threshold, p.veto_z, a.veto_noisy[i],
+                    a.veto_fails, a.veto_tries, a.veto_base, i, verts,
+                    own_flags(verts, i, lay, scratch), lay, disc_index, p.veto_threshold, p.veto_z,
+                    a.veto_noisy[i],
                 )  # fmt: skip
             for b in range(N_ACTIONS):
                 seen[b] = task_value(a, i, row, b, lay)

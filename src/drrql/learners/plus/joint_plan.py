@@ -41,11 +41,11 @@ from numba import njit
 
 from ...constants import N_ACTIONS, NONE
 from ...kernel_struct import KernelStruct, KernelStructType, define_kernel_struct
-from ...rules import decode_state_into, valid_obstacle_flags
+from ...rules import decode_state_into
 from ...tables import EMPTY, find_or_insert, find_row
 from ...vetoes import COLLISION_MODULE
-from .arrays import TERMINAL, UNKNOWN
-from .kernel import displaced_code, proof_counts, proven_moves
+from .arrays import TERMINAL, UNKNOWN, UNSENSED
+from .kernel import displaced_code, known_flags, proof_counts, proven_moves
 from .values import cell_index, node_values, tip_reaches_goal
 
 #: The most joint steps of one trial (the paper's task needs 11 without slips).
@@ -168,7 +168,7 @@ def model_step(a, i, code, mover, b, p, lay, verts, scratch):
     else:
         decode_state_into(code, lay, a.disc, verts)
         fails, tries = proof_counts(a, i, mover, p)
-        flags = valid_obstacle_flags(verts, mover, lay, scratch)
+        flags = known_flags(verts, mover, i, True, p, lay, scratch)  # robot i's own, as Eq. 15
         proven = proven_moves(fails, tries, a.veto_base, mover, verts, flags, lay, a.disc_index)
         tip = cell_index(verts[n, 0], verts[n, 1], lay)
     moved = displaced_code(a, code, mover, b) if proven >> b & 1 else np.int64(-1)
@@ -215,14 +215,17 @@ def node_of(a, plan, i, code, p, p_slip, lay) -> int:
 
 @njit(cache=True)
 def _collision_proven(a, plan, i, p, lay):
-    """Each mover's actions that its collision module proves safe in ``plan.start``."""
+    """Each mover's actions that its collision module proves safe in ``plan.start`` (as robot i
+    knows the mover's flags there: none of a teammate's with ``sensed_flags``)."""
     for k in range(lay.n_robots):
         fails, tries = proof_counts(a, i, k, p)
-        key = a.veto_base[COLLISION_MODULE] + valid_obstacle_flags(plan.start, k, lay, plan.scratch)
+        flags = known_flags(plan.start, k, i, True, p, lay, plan.scratch)
         proven = 1 << NONE
-        for b in range(N_ACTIONS - 1):
-            if tries[k, key, b] > fails[k, key, b]:
-                proven |= 1 << b
+        if flags != UNSENSED:
+            key = a.veto_base[COLLISION_MODULE] + flags
+            for b in range(N_ACTIONS - 1):
+                if tries[k, key, b] > fails[k, key, b]:
+                    proven |= 1 << b
         plan.start_proven[k] = proven
 
 

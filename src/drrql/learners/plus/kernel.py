@@ -92,6 +92,7 @@ from .arrays import (
     PLAN_PRIORITIZED,
     TERMINAL,
     UNKNOWN,
+    UNSENSED,
     PlusArrays,
     PlusParams,
     row_headroom,
@@ -109,19 +110,32 @@ from .values import (
 # --------------------------------------------------------------------------- observing
 
 
+@njit(cache=True, inline="always")
+def known_flags(verts, mover, i, sensed, p, lay, scratch) -> int:
+    """The mover's obstacle flags in ``verts`` as robot i knows them: its own sensor's when the
+    mover is i and ``sensed`` (a real state it is in); else :data:`UNSENSED` — or, without
+    ``sensed_flags``, the rules' flag function of the state (an oracle, for comparison)."""
+    if (sensed and mover == i) or not p.sensed_flags:
+        return valid_obstacle_flags(verts, mover, lay, scratch)
+    return UNSENSED
+
+
 @njit(cache=True)
-def node_row(a, i, verts, code, turn, lay, disc_index, scratch, real):
+def node_row(a, i, verts, code, turn, p, lay, disc_index, scratch, real):
     """Robot i's row of the node (state, turn), marked ``real`` when a real move reached it; a
-    new row gets the mover's flags, the tip cell and (through :func:`see_safe`) the mover's safe
-    set."""
+    new row gets the mover's flags as robot i knows them (:func:`known_flags`; its own are
+    sensed when a real move first brings it to its node), the tip cell and (through
+    :func:`see_safe`) the mover's safe set."""
     n = lay.n_robots
     row, inserted = find_or_insert(a.keys, a.rowmap, a.size, i, code * n + turn)
     if real:
         a.real[i, row] = 1
+        if not inserted and a.flags[i, row] == UNSENSED and turn == i:
+            a.flags[i, row] = known_flags(verts, turn, i, True, p, lay, scratch)
     if inserted:
         a.code[i, row] = code
         a.turn[i, row] = turn
-        a.flags[i, row] = valid_obstacle_flags(verts, turn, lay, scratch)
+        a.flags[i, row] = known_flags(verts, turn, i, real, p, lay, scratch)
         tip = verts.shape[0] - 1
         cell = (verts[tip, 0] + lay.half_width) * (2 * lay.half_height + 1) + (
             verts[tip, 1] + lay.half_height
@@ -177,13 +191,14 @@ def proof_counts(a, i, mover, p):
 @njit(cache=True, inline="always")
 def proven_moves(fails, tries, base, mover, verts, flags, lay, disc_index) -> int:
     """The actions whose every veto pair the mover's modules (``fails``, ``tries``) have seen
-    succeed in ``verts``; ``none`` always."""
+    succeed in ``verts``; ``none`` always. A module whose key is unknown (flags not sensed)
+    proves nothing."""
     keys = module_keys(verts, mover, flags, lay, disc_index, base)
     proven = 1 << (N_ACTIONS - 1)
     for b in range(N_ACTIONS - 1):
         ok = True
         for m in range(len(keys)):
-            if tries[mover, keys[m], b] <= fails[mover, keys[m], b]:
+            if keys[m] < 0 or tries[mover, keys[m], b] <= fails[mover, keys[m], b]:
                 ok = False
         if ok:
             proven |= 1 << b
@@ -295,11 +310,12 @@ def imagining(a, i) -> bool:
 
 @njit(cache=True)
 def imagine_leaf(a, i, code, turn, p, lay, disc_index):
-    """Create robot i's row of a node no real move reached (``imagine``): its flags and safe set
-    from the decoded state, its entries the modules prove, backed up. It imagines no further."""
+    """Create robot i's row of a node no real move reached (``imagine``): its safe set from the
+    decoded state (its flags unknown: :func:`known_flags`), its entries the modules prove, backed
+    up. It imagines no further."""
     verts, scratch = a.scratch[0], a.scratch[1]
     decode_state_into(code, lay, a.disc, verts)
-    row = node_row(a, i, verts, code, turn, lay, disc_index, scratch, IMAGINED)
+    row = node_row(a, i, verts, code, turn, p, lay, disc_index, scratch, IMAGINED)
     set_safe(a, i, row, verts, p, lay, disc_index)
     for b in range(N_ACTIONS):
         infer_entry(a, i, row, b, lay, disc_index)
@@ -450,7 +466,7 @@ def directed_action(a, i, row, allowed, p, lay, rng) -> int:
 def enter_node(a, i, verts, code, turn, p, lay, disc_index, scratch) -> int:
     """Robot i's row of the node a real move reached (a new row: the entries that lead into it)."""
     before = a.size[i]
-    row = node_row(a, i, verts, code, turn, lay, disc_index, scratch, REAL)
+    row = node_row(a, i, verts, code, turn, p, lay, disc_index, scratch, REAL)
     if a.size[i] > before:
         infer_into(a, i, row, p, lay, disc_index)
     return row

@@ -70,6 +70,7 @@ def make_plus_params(task: Any, cfg: Any) -> PlusParams:
         infer_safe=cfg.infer_safe,
         greedy_unseen=cfg.greedy_unseen,
         simultaneous_safe=cfg.simultaneous_safe,
+        sensed_flags=cfg.sensed_flags,
         joint_gamma=cfg.joint_gamma,
         joint_trials=cfg.joint_trials if task.n_robots <= MAX_PLAN_ROBOTS else 0,
         exploration=exploration,
