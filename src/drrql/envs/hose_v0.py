@@ -242,8 +242,8 @@ def _make_task(task: HoseTask | None, fields: dict[str, Any], env: type) -> Hose
     if unknown:
         own = [
             name
-            for name, param in inspect.signature(env.__init__).parameters.items()
-            if name != "self" and param.kind is not inspect.Parameter.VAR_KEYWORD
+            for name, param in inspect.signature(env).parameters.items()
+            if param.kind is not inspect.Parameter.VAR_KEYWORD
         ]
         raise ConfigError(
             unknown[0],
