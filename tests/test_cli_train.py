@@ -112,3 +112,45 @@ def test_config_file_and_preset(tmp_path):
         and config.learner.lam == 0.9
     )
     assert config.task.check_crossing is False and config.task.max_cycles == 30
+
+
+def test_a_config_file_that_is_not_utf8_is_a_named_error(tmp_path, capsys):
+    cfg = tmp_path / "run.toml"
+    cfg.write_bytes(b"\xff\xfe\n")
+    out = tmp_path / "run"
+    assert main(["train", "--config", str(cfg), "--out", str(out)]) == 2
+    assert "config:" in capsys.readouterr().err and not out.exists()
+
+
+@pytest.mark.parametrize(
+    "extra, named",
+    [
+        (["--restart"], "--restart: needs --agents"),
+        (["--checkpoint-every", "5"], "--checkpoint-every: needs --agents"),
+        (["--robot-timeout", "9"], "--robot-timeout: needs --agents"),
+        (["--agents", "processes", "--robot-timeout", "0.2"], "--robot-timeout: 0.2 is not in"),
+        (["--agents", "processes", "--task", "geds"], "--agents processes: grid runs only"),
+    ],
+)
+def test_team_options_where_they_do_nothing_are_refused(tmp_path, capsys, extra, named):
+    out = tmp_path / "run"
+    assert main(["train", "--episodes", "10", "--out", str(out), *TINY, *extra]) == 2
+    assert named in capsys.readouterr().err and not out.exists()
+
+
+def test_a_team_run_writes_over_a_stopped_runs_folder(tmp_path):
+    """A folder holding only a killed inline run's live log is taken, as the inline run takes it."""
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "evaluations.csv").write_text("episode,policy,return,outcome,length,cycles\n")
+    args = ["train", "--agents", "processes", "--episodes", "20", "--out", str(out), *TINY]
+    assert main([*args, "eval_start=10", "eval_every=10", "--no-progress"]) == 0
+    assert (out / "manifest.json").is_file()
+
+
+def test_transfer_refuses_an_out_that_is_a_file_or_empty(tmp_path, capsys):
+    (tmp_path / "a-file").write_text("")
+    assert main(["transfer", "--out", str(tmp_path / "a-file"), "--seeds", "1"]) == 2
+    assert "is a file, not a folder" in capsys.readouterr().err
+    assert main(["transfer", "--out", "", "--seeds", "1"]) == 2
+    assert "empty path" in capsys.readouterr().err

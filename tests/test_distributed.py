@@ -412,6 +412,14 @@ def test_deploy_composes_by_messages_and_matches_the_last_evaluation(tmp_path: P
     assert rows[0] == "time_s,src,dst,kind,episode,step,bytes"
     assert sum(",compose," in r for r in rows) == 3 * summary["joint_steps"]
     assert (tmp_path / "demo" / "episode.gif").read_bytes()[:6] == b"GIF89a"
+    (tmp_path / "a-file").write_text("")
+    for bad, named in (
+        (["--out", str(tmp_path / "run")], "is RUN_DIR itself"),
+        (["--out", str(tmp_path / "a-file")], "is a file, not a folder"),
+        (["--out", str(tmp_path / "other"), "--seed", "-1"], "--seed"),
+    ):
+        assert main(["deploy", str(tmp_path / "run"), *bad]) == 2, named
+    assert not (tmp_path / "other").exists()
 
 
 @pytest.mark.slow

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import drrql.cli as cli
 import drrql.protocol as protocol
 from drrql import HoseTask
 from drrql.cli import main
@@ -624,13 +625,20 @@ def test_an_interrupted_sweep_keeps_its_work_and_a_rerun_resumes_identically(
     assert not (out / "checkpoints").exists()
 
 
-def test_ctrl_c_in_train_prints_one_line_and_writes_nothing(tmp_path, monkeypatch, capsys):
+@pytest.mark.parametrize(
+    "interruption, status", [(KeyboardInterrupt, 130), (cli._Terminated, 143)], ids=["int", "term"]
+)
+def test_ctrl_c_in_train_prints_one_line_and_writes_nothing(
+    tmp_path, monkeypatch, capsys, interruption, status
+):
+    """Ctrl-C exits 130, SIGTERM (which the CLI raises as its own KeyboardInterrupt) 143."""
+
     def interrupted(*args, **kwargs):
-        raise KeyboardInterrupt
+        raise interruption
 
     monkeypatch.setattr(protocol, "train", interrupted)
     out = tmp_path / "run"
-    assert main(["train", "--episodes", "500", "--out", str(out), *TINY_ARGS]) == 130
+    assert main(["train", "--episodes", "500", "--out", str(out), *TINY_ARGS]) == status
     err = capsys.readouterr().err
     assert err == f"drrql train: interrupted; nothing was written to {out}\n"
     assert os.listdir(tmp_path) == []

@@ -462,6 +462,10 @@ def _plain(value: Any) -> Any:
     return value
 
 
+#: The largest run-config file read (as the experiment files' limit).
+MAX_CONFIG_BYTES = 16 * 2**20
+
+
 def read_toml_overrides(path: str) -> tuple[dict[str, Any], str | None]:
     """Flat overrides and the preset (if any) of a TOML run-config file.
 
@@ -472,9 +476,14 @@ def read_toml_overrides(path: str) -> tuple[dict[str, Any], str | None]:
 
     try:
         with open(path, "rb") as fh:
-            data = tomllib.load(fh)
+            raw = fh.read(MAX_CONFIG_BYTES + 1)  # a bounded read: /dev/zero is no config
+        if len(raw) > MAX_CONFIG_BYTES:
+            raise ConfigError("config", f"{path}: larger than {MAX_CONFIG_BYTES // 2**20} MB")
+        data = tomllib.loads(raw.decode("utf-8"))
     except OSError as err:
         raise ConfigError("config", f"cannot read {path!r}: {err.strerror or err}") from None
+    except UnicodeDecodeError:
+        raise ConfigError("config", f"{path}: not a UTF-8 text file") from None
     except tomllib.TOMLDecodeError as err:
         raise ConfigError("config", f"{path}: not valid TOML ({err})") from None
     preset = data.pop("preset", None)

@@ -115,7 +115,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt as err:
         message = str(err) or "interrupted; files are written atomically, nothing half-written"
         print(f"{where}: {message}", file=sys.stderr)
-        return 128 + (signal.SIGTERM if isinstance(err, _Terminated) else signal.SIGINT)
+        cause = getattr(err, "cause", err)  # TrainInterrupted stands for the interruption
+        return 128 + (signal.SIGTERM if isinstance(cause, _Terminated) else signal.SIGINT)
     except OSError as err:
         print(f"{where}: error: {err}", file=sys.stderr)
         return 1

@@ -286,7 +286,7 @@ def add_transfer_command(subparsers: Any) -> None:
         "also read at equal wall time); writes transfer.json and transfer.md.",
         formatter_class=FORMATTER,
     )
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--out", required=True, type=path_text, metavar="DIR", help="output folder")
     p.add_argument("--seeds", type=positive_int, default=3, help="seeds 0 … K−1 (default 3)")
     p.add_argument(
         "--episodes",
@@ -334,7 +334,15 @@ def add_transfer_command(subparsers: Any) -> None:
 def cmd_transfer(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from ..atomic import writable_problem
     from ..geds.experiment import markdown, run
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise CliError(f"--out: {out} is a file, not a folder")
+    problem = None if out.is_dir() else writable_problem(out)
+    if problem:
+        raise CliError(f"--out: {problem}")
 
     data = run(
         Path(args.out), args.seeds, args.episodes, args.grid_episodes, args.eval_every,

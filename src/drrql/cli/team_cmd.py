@@ -18,6 +18,9 @@ from typing import Any
 
 from .common import CliError, positive_int
 
+#: A robot silent this long is failed, by default.
+ROBOT_TIMEOUT = 2.0
+
 
 def add_team_options(p: argparse.ArgumentParser) -> None:
     """The options of ``drrql train`` that choose and tune the robots' processes."""
@@ -48,15 +51,37 @@ def add_team_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--robot-timeout",
         type=float,
-        default=2.0,
+        default=ROBOT_TIMEOUT,
         metavar="SECONDS",
         help="processes/ray: a robot silent this long is failed (default 2)",
     )
 
 
-def cmd_train_team(args: argparse.Namespace, config: Any, out: Path) -> int:
-    """Train with one process (or Ray actor) per robot and write the run folder."""
-    from ..distributed import RobotFailedError, check_distributable, train_distributed
+#: The shortest ``--robot-timeout``: several of the robots' heartbeats (every 0.1 s), so that a
+#: healthy robot is never failed for one late beat.
+MIN_ROBOT_TIMEOUT = 0.5
+
+
+def refuse_team_options_inline(args: argparse.Namespace) -> None:
+    """The options that tune the robots' processes, given to a run that has none."""
+    given = [
+        option
+        for option, value in (
+            ("--address", getattr(args, "address", None)),
+            ("--restart", getattr(args, "restart", False)),
+            ("--checkpoint-every", getattr(args, "checkpoint_every", None)),
+            ("--robot-timeout", getattr(args, "robot_timeout", ROBOT_TIMEOUT) != ROBOT_TIMEOUT),
+        )
+        if value
+    ]
+    if given:
+        raise CliError(f"{given[0]}: needs --agents processes or ray (this run is inline)")
+
+
+def cmd_train_team(args: argparse.Namespace, config: Any, out: Path, fresh: bool) -> int:
+    """Train with one process (or Ray actor) per robot and write the run folder (over ``out``'s
+    files when ``fresh``: an empty folder or a stopped run's, as the inline run does)."""
+    from ..distributed import DistributedError, check_distributable, train_distributed
     from ..errors import ConfigError
     from ..results import write_run
 
@@ -66,8 +91,10 @@ def cmd_train_team(args: argparse.Namespace, config: Any, out: Path) -> int:
         raise CliError(str(err)) from None
     if args.address and args.agents != "ray":
         raise CliError("--address needs --agents ray")
-    if not 0.1 <= args.robot_timeout <= 3600:
-        raise CliError(f"--robot-timeout: {args.robot_timeout} is not in 0.1 … 3600")
+    if not MIN_ROBOT_TIMEOUT <= args.robot_timeout <= 3600:
+        raise CliError(
+            f"--robot-timeout: {args.robot_timeout} is not in {MIN_ROBOT_TIMEOUT} … 3600 seconds"
+        )
     checkpoint = out.parent / f".{out.name}.checkpoint.npz"
     workdir = out.parent / f".{out.name}.robots"
     every = args.checkpoint_every or config.learner.eval_every
@@ -78,10 +105,10 @@ def cmd_train_team(args: argparse.Namespace, config: Any, out: Path) -> int:
             workdir=workdir, timeout=args.robot_timeout, checkpoint=checkpoint,
             checkpoint_every=every, progress=None if not args.no_progress else False,
         )  # fmt: skip
-    except RobotFailedError as err:
+    except DistributedError as err:  # a robot, or the environment, or the team's start
         kept = f"; run the same command to resume from {checkpoint}" if checkpoint.exists() else ""
         raise CliError(f"{err}{kept}") from None
-    write_run(out, result, time.perf_counter() - t0, overwrite=args.overwrite, extra=extra)
+    write_run(out, result, time.perf_counter() - t0, overwrite=args.overwrite or fresh, extra=extra)
     from ..protocol import remove_checkpoint
 
     remove_checkpoint(checkpoint)

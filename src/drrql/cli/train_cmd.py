@@ -15,7 +15,7 @@ from .common import (
     path_text,
     positive_int,
 )
-from .team_cmd import add_team_options, cmd_train_team
+from .team_cmd import add_team_options, cmd_train_team, refuse_team_options_inline
 
 _TRAIN_EPILOG = """\
 examples:
@@ -168,15 +168,22 @@ def cmd_train(args: argparse.Namespace) -> int:
             board = TensorBoardLog(args.tensorboard)
         except ImportError as err:
             raise CliError(str(err)) from None
+    # an empty folder, or a stopped run's, is written over (a finished run only with --overwrite)
+    fresh = not out.exists() or not any(out.iterdir()) or unfinished_run(out)
+    agents = getattr(args, "agents", "inline")
     if getattr(args, "task", "grid") == "geds":
-        return _cmd_train_geds(args, config, out)
+        if agents != "inline":
+            raise CliError(f"--agents {agents}: grid runs only (not with --task geds)")
+        return _cmd_train_geds(args, config, out, fresh)
     if getattr(args, "init_from", None):
         raise CliError("--init-from needs --task geds")
-    if getattr(args, "agents", "inline") != "inline":
-        return cmd_train_team(args, config, out)
+    if agents != "inline":
+        if board is not None:
+            raise CliError(f"--tensorboard: inline runs only (not with --agents {agents})")
+        return cmd_train_team(args, config, out, fresh)
+    refuse_team_options_inline(args)
     # the live log: OUT/evaluations.csv while training, unless OUT holds a finished run until the
     # new one replaces it (then the log would break the old one)
-    fresh = not out.exists() or not any(out.iterdir()) or unfinished_run(out)
     live = LiveLog(out / "evaluations.csv") if fresh else None
     created = not out.exists()
     t0 = time.perf_counter()
@@ -188,12 +195,12 @@ def cmd_train(args: argparse.Namespace) -> int:
             on_evaluation=chain(live, board),
         )
         write_run(out, result, time.perf_counter() - t0, overwrite=args.overwrite or fresh)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as err:
         if live is not None and created:
             live.remove()  # the file and the folder it made
         elif live is not None:
             live.path.unlink(missing_ok=True)
-        raise TrainInterrupted(f"interrupted; nothing was written to {out}") from None
+        raise TrainInterrupted(f"interrupted; nothing was written to {out}", err) from None
     finally:
         if board is not None:
             board.close()
@@ -213,10 +220,15 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 class TrainInterrupted(KeyboardInterrupt):
-    """Ctrl-C during ``drrql train``: its message is the one line printed."""
+    """Ctrl-C or SIGTERM during ``drrql train``: its message is the one line printed; ``cause``
+    is the interruption it stands for (its exit status is the signal's)."""
+
+    def __init__(self, message: str, cause: KeyboardInterrupt) -> None:
+        super().__init__(message)
+        self.cause = cause
 
 
-def _cmd_train_geds(args: argparse.Namespace, config: Any, out: Any) -> int:
+def _cmd_train_geds(args: argparse.Namespace, config: Any, out: Any, fresh: bool) -> int:
     """``drrql train --task geds``: learn on the GEDS hose (optionally from a grid run)."""
     from pathlib import Path
 
@@ -240,7 +252,7 @@ def _cmd_train_geds(args: argparse.Namespace, config: Any, out: Any) -> int:
         "task_model": "geds",
         **{k: v for k, v in result.summary().items() if k != "evaluations"},
     }
-    write_run(out, result, result.wall_seconds, overwrite=args.overwrite, extra=extra)
+    write_run(out, result, result.wall_seconds, overwrite=args.overwrite or fresh, extra=extra)
     first = result.first_goal_episode
     print(
         f"wrote {out}: GEDS, seed {args.seed}, {config.learner.episodes} episodes"
