@@ -244,6 +244,7 @@ def test_ray_equal_inline(tmp_path: Path, learner: str) -> None:
     want = inline_files(config, 4, tmp_path / "inline")
     try:
         result, extra = train_distributed(config, 4, agents="ray")
+        assert not ray.is_initialized()  # the team shut down the Ray it started
     finally:
         ray.shutdown()
     assert team_files(result, extra, tmp_path / "team") == want

@@ -116,6 +116,13 @@ class Team:
                 "agents", f"{agents!r} is not a team backend; choose processes or ray"
             )
         check_distributable(config)
+        if agents == "ray":
+            try:
+                import ray  # noqa: F401  (checked before any folder is made)
+            except ImportError:
+                raise ConfigError(
+                    "agents", "ray is not installed; pip install 'drrql[ray]'"
+                ) from None
         self.config, self.agents, self.restart = config, agents, restart
         self.n = config.task.n_robots
         self.heartbeat, self.timeout = heartbeat, timeout
@@ -145,15 +152,21 @@ class Team:
         self.stats: dict[str, dict[str, Any]] = {}  # committed jobs' messages, by job kind
         self.rejected: dict[str, dict[str, int]] = {}
         self._moves = 0
+        self._ray_started = False  # this team started Ray, and shuts it down when it closes
         if agents == "ray":
             import ray
 
+            from ..sweep_workers import ray_scratch_dir
+
             if not ray.is_initialized():
+                scratch = ray_scratch_dir(self.workdir)  # Ray's files beside the run's, not /tmp
+                scratch.mkdir(parents=True, exist_ok=True)
                 kwargs: dict[str, Any] = {"address": address} if address else {
                     "num_cpus": max(2, self.n + 1), "include_dashboard": False,
-                    "log_to_driver": False,
+                    "log_to_driver": False, "_temp_dir": str(scratch),
                 }  # fmt: skip
                 ray.init(**kwargs)
+                self._ray_started = True
             host = ray.util.get_node_ip_address()
             self.ep = Endpoint(COORDINATOR, (host, 0), self.authkey)
         else:
@@ -556,6 +569,11 @@ class Team:
                 self._kill(name)
         self.procs.clear()
         self.ep.close()
+        if self._ray_started:
+            import ray
+
+            ray.shutdown()
+            self._ray_started = False
         shutil.rmtree(self._tmp, ignore_errors=True)
 
 
