@@ -14,9 +14,7 @@ baton lets each robot draw exactly its own part of it (docs/distributed.md).
 
 from __future__ import annotations
 
-import faulthandler
 import os
-import signal
 import time
 from typing import Any
 
@@ -31,7 +29,7 @@ from ..rules import decode_state_into
 from . import robot_kernel as rk
 from .agreement import Agreement
 from .messages import Gate, Msg, baton_of, state_of
-from .transport import Endpoint, heartbeat_thread
+from .transport import Endpoint, heartbeat_thread, member_process_signals
 
 COORDINATOR, WORLD = "coordinator", "env"
 HELLO = -1  # the request number of a member's hello (before any command)
@@ -588,7 +586,7 @@ def robot_main(spec: dict[str, Any]) -> None:
     """Entry point of a robot process (``multiprocessing`` target or Ray actor method)."""
     from ..learners import registry
 
-    faulthandler.register(signal.SIGUSR1)  # kill -USR1 PID: print its threads' stacks
+    member_process_signals()
     robot = registry.get(spec["config"]["learner"]["learner"]).robot_class()(spec)
     try:
         robot.run()

@@ -12,7 +12,9 @@ bytes (:class:`drrql.distributed.messages.Counts`); heartbeats are counted apart
 from __future__ import annotations
 
 import contextlib
+import faulthandler
 import queue
+import signal
 import threading
 import time
 from collections.abc import Callable
@@ -20,6 +22,16 @@ from multiprocessing.connection import Client, Connection, Listener
 from typing import Any
 
 from .messages import Counts, Msg, decode, encode
+
+
+def member_process_signals() -> None:
+    """A member process's signals: ``kill -USR1 PID`` prints its threads' stacks, and Ctrl-C,
+    which reaches the whole process group, is left to the coordinator, which stops the team (a
+    member stops when told, or when the coordinator is gone)."""
+    faulthandler.register(signal.SIGUSR1)
+    if threading.current_thread() is threading.main_thread():  # a Ray actor's may not be
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
 
 Address = Any  # a Unix socket path (str) or a (host, port) pair
 #: Connection attempts (0.02 s apart) before a peer counts as gone.

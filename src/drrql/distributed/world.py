@@ -9,9 +9,7 @@ learns the turn order from the robots' agreement; it never sets it.
 
 from __future__ import annotations
 
-import faulthandler
 import os
-import signal
 from typing import Any
 
 import numpy as np
@@ -31,7 +29,7 @@ from .robot import (
     orphaned,
     robot_name,
 )
-from .transport import Endpoint, heartbeat_thread
+from .transport import Endpoint, heartbeat_thread, member_process_signals
 
 
 class World:
@@ -232,7 +230,7 @@ class World:
 
 def world_main(spec: dict[str, Any]) -> None:
     """Entry point of the environment process."""
-    faulthandler.register(signal.SIGUSR1)  # kill -USR1 PID: print its threads' stacks
+    member_process_signals()
     world = World(spec)
     try:
         world.run()
