@@ -87,6 +87,15 @@ def test_shipped_experiments_are_valid():
             "case[0].goal",
         ),
         ('name = "x"\n[overrides]\nslip = 2.0\n[[case]]\nlearner = "drrql"\n', "case[0].slip"),
+        (  # the learner's own rules, checked before any folder too
+            'name = "x"\n[[case]]\nlearner = "team-ql"\n[case.overrides]\nvetoes = true\n',
+            "case[0].vetoes",
+        ),
+        (
+            'name = "x"\n[[case]]\nlearner = "coordinated-rl"\n[case.overrides]\n'
+            "coordination_edges = [[0, 1], [1, 0]]\n",
+            "case[0].coordination_edges",
+        ),
     ],
 )
 def test_bad_experiment_files_name_the_key_and_leave_nothing(tmp_path, capsys, text, key):

@@ -38,6 +38,7 @@ from typing import Any
 from .config import PRESETS, RunConfig, learner_fields
 from .errors import ConfigError
 from .layouts import layout_fields
+from .learners import registry
 from .learners.registry import learner_names
 from .task import task_fields
 
@@ -282,7 +283,7 @@ def parse_experiment(data: dict[str, Any]) -> Experiment:
             for n_e in case_episodes:
                 spec0 = RunSpec("", label, preset, learner, n_e, seeds[0], overrides)
                 try:
-                    spec0.config()
+                    registry.get(learner).check(spec0.config())
                 except ConfigError as err:
                     origin = (
                         " (set in the top-level [overrides])"

@@ -71,6 +71,13 @@ class LearnerSpec:
         """The learner class (imported now)."""
         return _import(self.target)
 
+    def check(self, config: Any) -> None:
+        """Refuse, by name (a ConfigError), a run config the class cannot run, before any work:
+        its ``check(task, learner_config)`` when it has one (the learner's own rules)."""
+        check = getattr(self.load(), "check", None)
+        if check is not None:
+            check(config.task, config.learner)
+
     def robot_class(self) -> type[Any]:
         """The class of this learner's robot process (imported now; see ``robot``)."""
         if not self.robot:

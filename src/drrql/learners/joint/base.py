@@ -173,14 +173,19 @@ class JointLearner(TrainingRecord):
     FORMAT_VERSION = 1
 
     def __init__(self, task, cfg) -> None:
-        if cfg.vetoes:
-            raise ConfigError(
-                "vetoes", f"{self.NAME} has no vetoes (paper); leave vetoes unset or false"
-            )
+        self.check(task, cfg)
         self.task, self.cfg = task, cfg
         self.params = make_params(task, cfg, self._beta(cfg))
         self._new_record(task)
         self.table = self._build()
+
+    @classmethod
+    def check(cls, task, cfg) -> None:
+        """Refuse, by name, a config this learner cannot run, before any table is made."""
+        if cfg.vetoes:
+            raise ConfigError(
+                "vetoes", f"{cls.NAME} has no vetoes (paper); leave vetoes unset or false"
+            )
 
     def _beta(self, cfg) -> float | None:
         return None

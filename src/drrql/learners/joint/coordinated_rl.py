@@ -171,6 +171,20 @@ class CoordinatedRLearner(JointLearner):
         edges: Sequence[Sequence[int]] | None = None,
         order: Sequence[int] | None = None,
     ) -> None:
+        self.plan = self._plan(task, cfg, edges, order)
+        super().__init__(task, cfg)
+
+    @classmethod
+    def check(cls, task, cfg) -> None:
+        """Refuse, by name, a config this learner cannot run (the coordination graph too), before
+        any table is made."""
+        super().check(task, cfg)
+        cls._plan(task, cfg, None, None)
+
+    @staticmethod
+    def _plan(task, cfg, edges, order) -> VEPlan:
+        """The elimination plan of the factor graph (``edges``, else the config's, else the chain),
+        each edge checked."""
         n = task.n_robots
         if edges is None:
             edges = cfg.coordination_edges
@@ -189,10 +203,9 @@ class CoordinatedRLearner(JointLearner):
         covered = {v for s in scopes for v in s}
         scopes += [(v,) for v in range(n) if v not in covered]
         try:
-            self.plan = VEPlan(n, scopes, order)
+            return VEPlan(n, scopes, order)
         except ValueError as err:
             raise ConfigError("coordination_order", str(err)) from None
-        super().__init__(task, cfg)
 
     @property
     def scopes(self) -> tuple[tuple[int, ...], ...]:
