@@ -271,9 +271,10 @@ def test_the_planner_needs_noise():
 
 def test_planned_evaluations_repeat_from_a_fresh_planner():
     """The planner's generator starts anew with its values (at every change of the model): the
-    same tables and evaluation stream give the same composed episodes."""
+    same tables and evaluation stream give the same composed episodes (with every node's flags
+    known: with sensed flags the planner is off)."""
     task = HoseTask(half_width=3, start=[(1, 1), (2, 2)], goal=(-1, 2), max_segment=2.0, max_cycles=40, slip=0.1)  # fmt: skip
-    agent = plus(task, joint_trials=10)
+    agent = plus(task, joint_trials=10, sensed_flags=False)
     agent.train(0, 200, np.random.default_rng(7))
     runs = []
     for _ in range(2):
@@ -304,6 +305,23 @@ def test_without_vetoes_the_planner_is_off():
         assert int(agent.joint_plan().places_used.sum()) == 0
     assert runs[0] == runs[1]
     assert sum(outcome == GOAL for _, outcome, _ in runs[1]) >= 5
+
+
+def test_with_sensed_flags_the_planner_is_off():
+    """The planner proves a teammate's move safe through the teammate's flags; with flags known
+    only where sensed it would count every teammate move it has not seen as a violation, so
+    the composed policy is Eq. 15's (measured: 5–6 % composed success at slip 0.1 with the
+    planner, 50–63 % without, seeds 0–2, docs/beyond_report.md)."""
+    task = HoseTask(half_width=3, start=[(1, 1), (2, 2)], goal=(-1, 2), max_segment=2.0, max_cycles=40, slip=0.1)  # fmt: skip
+    runs = []
+    for trials in (0, 30):
+        agent = plus(task, joint_trials=trials)
+        agent.train(0, 300, np.random.default_rng(7))
+        assert agent.goal_cell.min() >= 0 and agent.veto_noisy.all()  # where it would plan
+        rng = np.random.default_rng(1)
+        runs.append([agent.evaluate("composed", 40, rng) for _ in range(10)])
+        assert int(agent.joint_plan().places_used.sum()) == 0
+    assert runs[0] == runs[1]
 
 
 def test_the_planner_stops_where_the_joint_commands_explode():

@@ -231,8 +231,17 @@ def compose_robot_plus(
         )
     best = np.int64(-1)  # not the literal: one specialization of the callees
     p_slip = slip_estimate(a, i)
-    # the planner's safety proofs are the veto modules': without vetoes, Eq. 15 alone
-    if live > 0 and p.vetoes and p.joint_trials > 0 and p_slip > 0.0 and a.goal_cell[i] >= 0:
+    # the planner's safety proofs are the veto modules' and need every mover's flags: without
+    # vetoes, or with flags known only where sensed (a teammate's unseen moves would all count as
+    # violations to it), Eq. 15 alone
+    if (
+        live > 0
+        and p.vetoes
+        and not p.sensed_flags
+        and p.joint_trials > 0
+        and p_slip > 0.0
+        and a.goal_cell[i] >= 0
+    ):
         best = planned_action(a, plan, i, code0, prefix, allowed & start_safe, p, p_slip, lay)
     if best < 0:
         best = NONE

@@ -217,7 +217,12 @@ class PlusLearner(TrainingRecord):
         :meth:`models_changed`; a store of one node when no robot can plan (no trials, or no
         noise)."""
         if self._plan is None:
-            used = self.params.joint_trials > 0 and self.params.vetoes and self.task.slip > 0.0
+            used = (
+                self.params.joint_trials > 0
+                and self.params.vetoes
+                and not self.params.sensed_flags
+                and self.task.slip > 0.0
+            )
             self._plan = joint_plan(self.task.n_robots, EXPANSION_BYTES if used else 0)
         return self._plan
 
