@@ -24,7 +24,8 @@ robot's table and sends no message while learning.
 
 computed for two heads that differ only in what an action never seen executed is worth:
 
-* Q^e (the task's value, the greedy policy's): 0;
+* Q^e (the task's value, the greedy policy's): 0 when the mover's modules prove the move safe,
+  else the violation reward (:func:`.values.task_value`; 0 in V's choice term);
 * Q^x (exploration): before any goal was seen, 1 when it is the tip robot's move and the cell
   its own displacement for that command predicts is one no robot has seen the tip on, else U
   (``optimism``, small): the robots sweep the tip over new cells on purpose. Once a goal reward
@@ -58,9 +59,11 @@ has seen the goal and its own action slip, such a move from a node a real move r
 the row of the node it leads to (imagined), and so on for ``imagine_depth`` proven moves, so
 that the sweeps value the routes a few moves off the real ones, where slips push the hose.
 
-**Vetoes**: MSAV's modules fed by the robot's own moves (commanded action) with the confidence
-rule of :mod:`drrql.vetoes`: the first failure vetoes until the robot has seen its action slip, a
-Wilson bound decides afterwards.
+**Vetoes**: MSAV's modules fed by the robot's own moves, a failure blamed on the action it saw
+itself execute (``veto_executed``; else on the command, with the confidence rule of
+:mod:`drrql.vetoes`: the first failure vetoes until the robot has seen its action slip, a Wilson
+bound decides afterwards). The collision module's key, the obstacle flags, is known only where
+the robot sensed them (``sensed_flags``: :func:`known_flags`).
 """
 
 from __future__ import annotations
