@@ -151,6 +151,6 @@ def test_a_team_run_writes_over_a_stopped_runs_folder(tmp_path):
 def test_transfer_refuses_an_out_that_is_a_file_or_empty(tmp_path, capsys):
     (tmp_path / "a-file").write_text("")
     assert main(["transfer", "--out", str(tmp_path / "a-file"), "--seeds", "1"]) == 2
-    assert "is a file, not a folder" in capsys.readouterr().err
+    assert "exists and is not a folder" in capsys.readouterr().err
     assert main(["transfer", "--out", "", "--seeds", "1"]) == 2
     assert "empty path" in capsys.readouterr().err

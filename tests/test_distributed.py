@@ -416,7 +416,7 @@ def test_deploy_composes_by_messages_and_matches_the_last_evaluation(tmp_path: P
     (tmp_path / "a-file").write_text("")
     for bad, named in (
         (["--out", str(tmp_path / "run")], "is RUN_DIR itself"),
-        (["--out", str(tmp_path / "a-file")], "is a file, not a folder"),
+        (["--out", str(tmp_path / "a-file")], "exists and is not a folder"),
         (["--out", str(tmp_path / "other"), "--seed", "-1"], "--seed"),
     ):
         assert main(["deploy", str(tmp_path / "run"), *bad]) == 2, named

@@ -228,6 +228,21 @@ def path_text(text: str) -> str:
     return text
 
 
+def check_out_folder(out: Any) -> None:
+    """Refuse an ``--out`` folder to be written that is a file, or that this process cannot
+    write (the nearest existing folder at or above it is tried)."""
+    from pathlib import Path
+
+    from ..atomic import writable_problem
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise CliError(f"--out: {out} exists and is not a folder")
+    problem = writable_problem(out)
+    if problem:
+        raise CliError(f"--out: {out} cannot be written: {problem}")
+
+
 def read_text_file(path: str, option: str, max_bytes: int) -> str:
     """The UTF-8 text of a small file, else a CliError naming ``option``."""
     try:

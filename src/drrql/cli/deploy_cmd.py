@@ -5,7 +5,14 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from .common import FORMATTER, CliError, nonnegative_int, path_text, positive_int
+from .common import (
+    FORMATTER,
+    CliError,
+    check_out_folder,
+    nonnegative_int,
+    path_text,
+    positive_int,
+)
 
 _EPILOG = """\
 examples:
@@ -50,20 +57,14 @@ def add_deploy_command(subparsers: Any) -> None:
 def cmd_deploy(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from ..atomic import writable_problem
     from ..distributed import DistributedError
     from ..distributed.deploy import deploy
     from ..errors import ConfigError
     from ..results import RunIntegrityError
 
-    out = Path(args.out)
-    if out.resolve() == Path(args.run_dir).resolve():
+    if Path(args.out).resolve() == Path(args.run_dir).resolve():
         raise CliError("--out: is RUN_DIR itself; name another folder")
-    if out.exists() and not out.is_dir():
-        raise CliError(f"--out: {out} is a file, not a folder")
-    problem = None if out.is_dir() else writable_problem(out)
-    if problem:
-        raise CliError(f"--out: {problem}")
+    check_out_folder(args.out)
     try:
         summary = deploy(
             args.run_dir, args.out, agents=args.agents, address=args.address, seed=args.seed,

@@ -8,7 +8,15 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .common import FORMATTER, CliError, bounded_int, nonnegative_int, path_text, positive_int
+from .common import (
+    FORMATTER,
+    CliError,
+    bounded_int,
+    check_out_folder,
+    nonnegative_int,
+    path_text,
+    positive_int,
+)
 
 #: Most parallel workers of a sweep (see drrql.sweep.MAX_WORKERS).
 _MAX_WORKERS = 1024
@@ -334,15 +342,9 @@ def add_transfer_command(subparsers: Any) -> None:
 def cmd_transfer(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from ..atomic import writable_problem
     from ..geds.experiment import markdown, run
 
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise CliError(f"--out: {out} is a file, not a folder")
-    problem = None if out.is_dir() else writable_problem(out)
-    if problem:
-        raise CliError(f"--out: {problem}")
+    check_out_folder(args.out)
 
     data = run(
         Path(args.out), args.seeds, args.episodes, args.grid_episodes, args.eval_every,

@@ -11,6 +11,7 @@ from .common import (
     MAX_SEED,
     CliError,
     bounded_int,
+    check_out_folder,
     parse_overrides,
     path_text,
     positive_int,
@@ -127,12 +128,10 @@ def check_train_out(out: Any, overwrite: bool) -> None:
     import os
     from pathlib import Path
 
-    from ..atomic import writable_problem
     from ..results import not_a_train_run, unfinished_run
 
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise CliError(f"--out: {out} exists and is not a folder")
+    check_out_folder(out)
     here = Path.cwd().resolve()
     target = Path(os.path.abspath(out))
     if target == here or target in here.parents or out.resolve() in (here, *here.parents):
@@ -143,9 +142,6 @@ def check_train_out(out: Any, overwrite: bool) -> None:
         reason = not_a_train_run(out)
         if reason:
             raise CliError(f"--out: refusing to replace {out}: {reason}")
-    problem = writable_problem(out)
-    if problem:
-        raise CliError(f"--out: {out} cannot be written: {problem}")
 
 
 def cmd_train(args: argparse.Namespace) -> int:

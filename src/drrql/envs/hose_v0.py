@@ -149,8 +149,9 @@ vector env has no ``seed()``, so do not pass ``seed=`` to an SB3 algorithm on it
 Rendering
 ---------
 ``render_mode="rgb_array"``: ``render()`` returns the current configuration as an (H, W, 3)
-uint8 array of one size for the task (the grid and one cell around it), drawn by :func:`drrql.render.draw` on an Agg canvas (the hose, the robots, the goal;
-the last move's violations in red, moved robots' previous cells as ghosts).
+uint8 array of one size for the task (the grid and one cell around it), drawn by
+:func:`drrql.render.draw` on an Agg canvas (the hose, the robots, the goal; the last move's
+violations in red, moved robots' previous cells as ghosts).
 ``render_mode="human"``: every reset and move is shown in a matplotlib window at
 ``metadata["render_fps"]`` frames per second, and ``render()`` returns None; without a display or
 an interactive matplotlib backend nothing is shown (one warning per process). ``None`` (the

@@ -21,7 +21,9 @@ saw leads where it saw it lead; another move its modules prove safe displaces th
 the goal cell it saw: R_goal); a move they do not prove safe counts as a violation. As the
 robots of a joint step leave their cells at once, a move its collision module does not prove
 safe in the step's start state counts as a violation too. So the planner needs no row for a
-state: it plans through the states the modules generalize to, where slips push the hose.
+state: it plans through the states the modules generalize to, where slips push the hose. Its
+proofs read every mover's obstacle flags from the state, so it acts only where every node's flags
+are known (``sensed_flags = false``; :func:`.greedy.compose_robot_plus` calls it then only).
 
 Before each of its composed choices, robot i runs ``joint_trials`` trials from the step's state:
 at each node the joint command of highest Q_J at the node's last backup (a node is backed up
@@ -41,11 +43,11 @@ from numba import njit
 
 from ...constants import N_ACTIONS, NONE
 from ...kernel_struct import KernelStruct, KernelStructType, define_kernel_struct
-from ...rules import decode_state_into
+from ...rules import decode_state_into, valid_obstacle_flags
 from ...tables import EMPTY, find_or_insert, find_row
 from ...vetoes import COLLISION_MODULE
-from .arrays import TERMINAL, UNKNOWN, UNSENSED
-from .kernel import displaced_code, known_flags, proof_counts, proven_moves
+from .arrays import TERMINAL, UNKNOWN
+from .kernel import displaced_code, proof_counts, proven_moves
 from .values import cell_index, node_values, tip_reaches_goal
 
 #: The most joint steps of one trial (the paper's task needs 11 without slips).
@@ -168,7 +170,7 @@ def model_step(a, i, code, mover, b, p, lay, verts, scratch):
     else:
         decode_state_into(code, lay, a.disc, verts)
         fails, tries = proof_counts(a, i, mover, p)
-        flags = known_flags(verts, mover, i, True, p, lay, scratch)  # robot i's own, as Eq. 15
+        flags = valid_obstacle_flags(verts, mover, lay, scratch)
         proven = proven_moves(fails, tries, a.veto_base, mover, verts, flags, lay, a.disc_index)
         tip = cell_index(verts[n, 0], verts[n, 1], lay)
     moved = displaced_code(a, code, mover, b) if proven >> b & 1 else np.int64(-1)
@@ -215,17 +217,14 @@ def node_of(a, plan, i, code, p, p_slip, lay) -> int:
 
 @njit(cache=True)
 def _collision_proven(a, plan, i, p, lay):
-    """Each mover's actions that its collision module proves safe in ``plan.start`` (as robot i
-    knows the mover's flags there: none of a teammate's with ``sensed_flags``)."""
+    """Each mover's actions that its collision module proves safe in ``plan.start``."""
     for k in range(lay.n_robots):
         fails, tries = proof_counts(a, i, k, p)
-        flags = known_flags(plan.start, k, i, True, p, lay, plan.scratch)
+        key = a.veto_base[COLLISION_MODULE] + valid_obstacle_flags(plan.start, k, lay, plan.scratch)
         proven = 1 << NONE
-        if flags != UNSENSED:
-            key = a.veto_base[COLLISION_MODULE] + flags
-            for b in range(N_ACTIONS - 1):
-                if tries[k, key, b] > fails[k, key, b]:
-                    proven |= 1 << b
+        for b in range(N_ACTIONS - 1):
+            if tries[k, key, b] > fails[k, key, b]:
+                proven |= 1 << b
         plan.start_proven[k] = proven
 
 

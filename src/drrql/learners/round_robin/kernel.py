@@ -302,12 +302,7 @@ def row_max(q, owner, row, allowed):
 
 @njit(cache=True, inline="always")
 def _weight(q, owner, row, a, allowed, top, tau):
-    """exp((Q − max Q)/τ) of an allowed action, 0 of another; exactly 1 at the maximum without
-    calling exp (exp(0) = 1: the same value, and a row of untried actions calls none)."""
-    if not allowed >> a & 1:
-        return 0.0
-    value = q[owner, row, a]
-    return 1.0 if value == top else np.exp((value - top) / tau)
+    return np.exp((q[owner, row, a] - top) / tau) if allowed >> a & 1 else 0.0
 
 
 @njit(cache=True, inline="always")
